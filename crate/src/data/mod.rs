@@ -1,0 +1,4 @@
+//! Datasets: `.npy` files, the HumanML3D folder format, the converters from
+//! the shared motion capture, captions, and the dataset builder.
+
+pub mod npy;

@@ -1,0 +1,15 @@
+//! SALAD — skeleton-aware latent diffusion for text-driven motion generation
+//! and editing (Hong et al., CVPR 2025), in Rust for native use and the browser.
+//!
+//! The folders follow the paper's parts: the skeleton and the motion
+//! representation, BVH input and output, the dataset pipeline, and rendering.
+
+pub mod bvh;
+pub mod data;
+pub mod motion;
+#[cfg(feature = "cli")]
+pub mod render;
+pub mod skeleton;
+
+pub use motion::{Features, Pose};
+pub use skeleton::{Skeleton, HUMANML3D};
