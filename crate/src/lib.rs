@@ -10,6 +10,7 @@ pub mod motion;
 #[cfg(feature = "cli")]
 pub mod render;
 pub mod skeleton;
+pub mod vae;
 
 pub use motion::{Features, Pose};
 pub use skeleton::{Skeleton, HUMANML3D};

@@ -1,4 +1,5 @@
 //! Datasets: `.npy` files, the HumanML3D folder format, the converters from
 //! the shared motion capture, captions, and the dataset builder.
 
+pub mod captions;
 pub mod npy;

@@ -1,1 +1,1 @@
-
+//! PNG strips (being written).

@@ -1,0 +1,1 @@
+//! Skeleto-temporal VAE (being written).
