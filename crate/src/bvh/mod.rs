@@ -1,1 +1,181 @@
-//! BVH
+//! BVH motion files: reading (plain or gzip) with forward kinematics to
+//! global joint positions, and writing a 22-joint motion as BVH.
+//!
+//! Parsing uses the `bvh_anim` crate; this module adds what it lacks: the
+//! channel-order-aware forward kinematics and an exporter that solves joint
+//! rotations from positions.
+
+mod write;
+
+pub use write::{write_bvh, BVH_UNITS_PER_METRE};
+
+use crate::motion::quat::*;
+use std::io::Read;
+use std::path::Path;
+
+/// A BVH file read into a joint tree and per-frame global positions, in the
+/// file's own units. End sites are extra leaf nodes named `<joint>/End`.
+#[derive(Debug, Clone)]
+pub struct BvhMotion {
+    pub names: Vec<String>,
+    pub parents: Vec<Option<usize>>,
+    /// Seconds per frame, as the header says.
+    pub frame_time: f64,
+    /// [frame][node] global positions.
+    pub positions: Vec<Vec<Vec3>>,
+}
+
+impl BvhMotion {
+    pub fn frames(&self) -> usize {
+        self.positions.len()
+    }
+    pub fn node(&self, name: &str) -> Option<usize> {
+        self.names.iter().position(|n| n == name)
+    }
+}
+
+/// Read a BVH file; `.gz` content is recognised by its magic bytes.
+pub fn read_file(path: &Path) -> Result<BvhMotion, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    read_bytes(&bytes).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+pub fn read_bytes(bytes: &[u8]) -> Result<BvhMotion, String> {
+    let text = if bytes.starts_with(&[0x1f, 0x8b]) {
+        let mut out = Vec::new();
+        flate2::read::GzDecoder::new(bytes).read_to_end(&mut out).map_err(|e| format!("bad gzip data: {e}"))?;
+        out
+    } else {
+        bytes.to_vec()
+    };
+    let bvh = bvh_anim::from_bytes(&text).map_err(|e| format!("malformed BVH: {e}"))?;
+    forward_kinematics(&bvh)
+}
+
+fn channel_axis(c: bvh_anim::ChannelType) -> (bool, usize) {
+    use bvh_anim::ChannelType::*;
+    match c {
+        RotationX => (true, 0),
+        RotationY => (true, 1),
+        RotationZ => (true, 2),
+        PositionX => (false, 0),
+        PositionY => (false, 1),
+        PositionZ => (false, 2),
+    }
+}
+
+/// Global positions of every joint and end site in every frame. A joint's
+/// position channels replace its OFFSET (as in the Bandai Namco files);
+/// rotation channels compose in the order listed (first = outermost).
+fn forward_kinematics(bvh: &bvh_anim::Bvh) -> Result<BvhMotion, String> {
+    let joints: Vec<_> = bvh.joints().collect();
+    if joints.is_empty() {
+        return Err("malformed BVH: no joints".into());
+    }
+    let num_channels: usize = joints.iter().map(|j| j.data().channels().len()).sum();
+    let mut names = Vec::new();
+    let mut parents = Vec::new();
+    // For every node: its source joint (None for end sites) and static offset.
+    let mut source: Vec<Option<usize>> = Vec::new();
+    let mut offsets = Vec::new();
+    let mut node_of_joint = vec![0usize; joints.len()];
+    for (i, j) in joints.iter().enumerate() {
+        let d = j.data();
+        node_of_joint[i] = names.len();
+        names.push(d.name().to_string());
+        parents.push(d.parent_index().map(|p| node_of_joint[p]));
+        source.push(Some(i));
+        let o = d.offset();
+        offsets.push([o.x as f64, o.y as f64, o.z as f64]);
+        if let Some(e) = d.end_site() {
+            names.push(format!("{}/End", d.name()));
+            parents.push(Some(node_of_joint[i]));
+            source.push(None);
+            offsets.push([e.x as f64, e.y as f64, e.z as f64]);
+        }
+    }
+    let frames: Vec<_> = bvh.frames().collect();
+    if frames.is_empty() {
+        return Err("malformed BVH: no frames".into());
+    }
+    let frame_time = bvh.frame_time().as_secs_f64();
+    if !(frame_time > 0.0) {
+        return Err("malformed BVH: frame time must be positive".into());
+    }
+    let mut positions = Vec::with_capacity(frames.len());
+    for (f, frame) in frames.iter().enumerate() {
+        if frame.len() != num_channels {
+            return Err(format!("malformed BVH: frame {f} has {} values, expected {num_channels}", frame.len()));
+        }
+        let mut rot = vec![IDENTITY; names.len()];
+        let mut pos = vec![[0.0; 3]; names.len()];
+        for n in 0..names.len() {
+            let mut t = offsets[n];
+            let mut q = IDENTITY;
+            if let Some(j) = source[n] {
+                let mut moved = [false; 3];
+                for c in joints[j].data().channels() {
+                    let v = *frame.get(c).ok_or("malformed BVH: channel index out of range")? as f64;
+                    if !v.is_finite() {
+                        return Err(format!("frame {f}: non-finite value for joint {}", names[n]));
+                    }
+                    match channel_axis(c.channel_type()) {
+                        (true, a) => {
+                            let mut axis = [0.0; 3];
+                            axis[a] = 1.0;
+                            q = qmul(q, from_axis_angle(axis, v.to_radians()));
+                        }
+                        (false, a) => {
+                            if !moved[a] {
+                                moved[a] = true;
+                                t[a] = 0.0;
+                            }
+                            t[a] += v;
+                        }
+                    }
+                }
+            }
+            match parents[n] {
+                None => {
+                    pos[n] = t;
+                    rot[n] = q;
+                }
+                Some(p) => {
+                    pos[n] = add(pos[p], qrot(rot[p], t));
+                    rot[n] = qmul(rot[p], q);
+                }
+            }
+        }
+        positions.push(pos);
+    }
+    Ok(BvhMotion { names, parents, frame_time, positions })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TWO_JOINTS: &str = "HIERARCHY\nROOT hip\n{\n  OFFSET 0 0 0\n  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n  JOINT knee\n  {\n    OFFSET 0 -10 0\n    CHANNELS 3 Zrotation Xrotation Yrotation\n    End Site\n    {\n      OFFSET 0 -5 0\n    }\n  }\n}\nMOTION\nFrames: 2\nFrame Time: 0.05\n1 2 3 0 0 0 0 0 0\n0 0 0 90 0 0 0 0 90\n";
+
+    #[test]
+    fn forward_kinematics_by_hand() {
+        let m = read_bytes(TWO_JOINTS.as_bytes()).unwrap();
+        assert_eq!(m.names, vec!["hip", "knee", "knee/End"]);
+        assert_eq!(m.frames(), 2);
+        let close = |a: Vec3, b: Vec3| norm(sub(a, b)) < 1e-9;
+        assert!(close(m.positions[0][0], [1.0, 2.0, 3.0]));
+        assert!(close(m.positions[0][2], [1.0, -13.0, 3.0]));
+        // Root turned 90° about Z: -Y maps to +X. The knee's Y twist does not move its end.
+        assert!(close(m.positions[1][1], [10.0, 0.0, 0.0]));
+        assert!(close(m.positions[1][2], [15.0, 0.0, 0.0]));
+        assert!((m.frame_time - 0.05).abs() < 1e-9);
+    }
+
+    #[test]
+    fn malformed_files_are_errors() {
+        assert!(read_bytes(b"not a bvh").is_err());
+        let short = TWO_JOINTS.replace("0 0 0 90 0 0 0 0 90", "0 0 0 90");
+        assert!(read_bytes(short.as_bytes()).is_err());
+        assert!(read_bytes(&[0x1f, 0x8b, 1, 2, 3]).is_err());
+    }
+}
