@@ -1,0 +1,14 @@
+//! SALAD's denoiser: a skip transformer of skeleto-temporal layers over the
+//! VAE's latent tokens, conditioned on the timestep (FiLM) and the text
+//! (cross-attention).
+
+pub mod attention;
+pub mod embedding;
+pub mod layer;
+pub mod model;
+
+pub use attention::{AttentionController, AttnKind, AttnSite, NoControl};
+pub use model::{Conditioning, Denoiser, DenoiserConfig};
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,76 @@
+use super::*;
+use burn::module::Module;
+use burn::tensor::{Device, Distribution, Tensor};
+
+fn cond(b: usize, l: usize, text_dim: usize, device: &Device) -> Conditioning {
+    Conditioning {
+        text: Tensor::random([b, l, text_dim], Distribution::Normal(0.0, 1.0), device),
+        text_lengths: vec![l; b],
+        motion_lengths: vec![16; b],
+    }
+}
+
+#[test]
+fn paper_preset_parameter_count() {
+    let device = Device::default();
+    let m = DenoiserConfig::paper().init(&device).unwrap();
+    let n = m.num_params();
+    println!("paper denoiser: {n} parameters");
+    // The official model (9.89 M without CLIP), counted from its modules:
+    // input MLP 74,240; output head 74,528; timestep MLP 131,584; CLIP-512
+    // projection 131,328; per layer 4·3 attention linears 789,504 + 5 norms
+    // 2,560 + FFN 525,568 + 4 FiLMs 526,336 = 1,843,968, five layers; two skip
+    // linears 262,656. Total 9,894,176. Ours projects 384-wide MiniLM features.
+    let official_text_proj = 512 * 256 + 256;
+    let ours_text_proj = 384 * 256 + 256;
+    assert_eq!(n + official_text_proj - ours_text_proj, 9_894_176, "{n}");
+}
+
+#[test]
+fn shapes_and_masks() {
+    let device = Device::default();
+    let cfg = DenoiserConfig { dim: 32, heads: 4, ff_dim: 64, layers: 3, ..DenoiserConfig::paper() };
+    let m = cfg.init(&device).unwrap();
+    let z = Tensor::<4>::random([2, 16, 7, 32], Distribution::Normal(0.0, 1.0), &device);
+    let out = m.forward(z, &[10, 500], &cond(2, 9, 384, &device), &mut NoControl);
+    assert_eq!(out.dims(), [2, 16, 7, 32]);
+    assert!(DenoiserConfig { layers: 4, ..cfg.clone() }.init(&device).is_err());
+    assert!(DenoiserConfig { heads: 5, ..cfg }.init(&device).is_err());
+}
+
+/// Records every map that passes, to check masking.
+struct Record(Vec<(AttnSite, Tensor<4>)>);
+impl AttentionController for Record {
+    fn attention(&mut self, site: AttnSite, w: Tensor<4>) -> Tensor<4> {
+        self.0.push((site, w.clone()));
+        w
+    }
+}
+
+#[test]
+fn padding_never_receives_attention() {
+    let device = Device::default();
+    let cfg = DenoiserConfig { dim: 32, heads: 4, ff_dim: 64, layers: 3, ..DenoiserConfig::paper() };
+    let m = cfg.init(&device).unwrap();
+    let z = Tensor::<4>::random([1, 12, 7, 32], Distribution::Normal(0.0, 1.0), &device);
+    let c = Conditioning { text: Tensor::random([1, 10, 384], Distribution::Normal(0.0, 1.0), &device), text_lengths: vec![6], motion_lengths: vec![9] };
+    let mut rec = Record(vec![]);
+    m.forward(z, &[100], &c, &mut rec);
+    assert_eq!(rec.0.len(), 9, "3 maps in each of 3 layers");
+    for (site, w) in rec.0 {
+        match site.kind {
+            AttnKind::Cross => {
+                let pad: f32 = w.clone().narrow(3, 6, 4).abs().max().into_scalar();
+                assert_eq!(pad, 0.0, "text padding got attention");
+                let rows: f32 = (w.sum_dim(3) - 1.0).abs().max().into_scalar();
+                assert!(rows < 1e-5);
+            }
+            AttnKind::Temporal => {
+                assert_eq!(w.dims(), [7, 4, 12, 12]);
+                let pad: f32 = w.narrow(3, 9, 3).abs().max().into_scalar();
+                assert_eq!(pad, 0.0, "frames past the motion got attention");
+            }
+            AttnKind::Skeletal => assert_eq!(w.dims(), [12, 4, 7, 7]),
+        }
+    }
+}
