@@ -6,10 +6,16 @@
 
 pub mod bvh;
 pub mod data;
+pub mod denoiser;
+pub mod diffusion;
+pub mod editing;
 pub mod motion;
+pub mod pipeline;
 #[cfg(feature = "cli")]
 pub mod render;
 pub mod skeleton;
+pub mod store;
+pub mod text;
 pub mod vae;
 
 pub use motion::{Features, Pose};

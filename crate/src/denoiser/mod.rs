@@ -6,6 +6,7 @@ pub mod attention;
 pub mod embedding;
 pub mod layer;
 pub mod model;
+pub mod store;
 
 pub use attention::{AttentionController, AttnKind, AttnSite, NoControl};
 pub use model::{Conditioning, Denoiser, DenoiserConfig};

@@ -74,3 +74,23 @@ fn padding_never_receives_attention() {
         }
     }
 }
+
+#[test]
+fn save_load_is_exact_and_bad_files_are_errors() {
+    let device = Device::default();
+    let cfg = DenoiserConfig { dim: 32, heads: 4, ff_dim: 64, layers: 3, ..DenoiserConfig::paper() };
+    let m = cfg.init(&device).unwrap();
+    let bytes = m.to_bytes(&cfg).unwrap();
+    let (back, cfg2) = Denoiser::load_bytes(&bytes, &device).unwrap();
+    assert_eq!(cfg, cfg2);
+    let z = Tensor::<4>::random([1, 4, 7, 32], Distribution::Normal(0.0, 1.0), &device);
+    let c = cond(1, 5, 384, &device);
+    let a = m.forward(z.clone(), &[3], &c, &mut NoControl).into_data();
+    let b = back.forward(z, &[3], &c, &mut NoControl).into_data();
+    assert_eq!(a, b, "bit-exact after a round trip");
+    assert!(Denoiser::load_bytes(&bytes[..bytes.len() / 2], &device).is_err());
+    assert!(Denoiser::load_bytes(b"SALADVAE\x01\0\0\0", &device).is_err());
+    let mut other = bytes.clone();
+    other[8] = 9;
+    assert!(Denoiser::load_bytes(&other, &device).unwrap_err().contains("version"));
+}

@@ -1,0 +1,203 @@
+//! Model commands: make a bundle with random weights, generate, edit.
+
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use salad::data::npy;
+use salad::denoiser::DenoiserConfig;
+use salad::pipeline::bundle::write_bundle;
+use salad::pipeline::{Edit, EditRequest, GenerateRequest, Limits, Motion, Salad};
+use salad::text::weights::{convert_weights, MANIFEST_FILE, TOKENIZER_FILE, WEIGHTS_F16_FILE};
+use salad::vae::{Vae, VaeConfig};
+use salad::HUMANML3D;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+pub fn device(backend: &str) -> Result<burn::tensor::Device, String> {
+    match backend {
+        "flex" => Ok(burn::tensor::Device::flex()),
+        #[allow(deprecated)]
+        "ndarray" => Ok(burn::tensor::Device::ndarray()),
+        b => Err(format!("unknown backend {b:?}: use flex or ndarray")),
+    }
+}
+
+#[derive(Args)]
+pub struct InitArgs {
+    /// Output bundle folder.
+    #[arg(long, default_value = "build/model-random")]
+    pub out: PathBuf,
+    /// web or paper.
+    #[arg(long, default_value = "web")]
+    pub preset: String,
+    /// Dataset folder whose Mean.npy/Std.npy the bundle carries.
+    #[arg(long, default_value = "data/mocap")]
+    pub dataset: PathBuf,
+    /// Folder with the float32 text encoder (scripts/text-encoder/setup.sh).
+    #[arg(long, default_value = "build/text-encoder")]
+    pub text_encoder: PathBuf,
+}
+
+fn read(p: &Path) -> Result<Vec<u8>, String> {
+    std::fs::read(p).map_err(|e| format!("{}: {e}", p.display()))
+}
+
+/// The text encoder's served files (half precision), converted once into `cache`.
+pub fn text_files(src: &Path, cache: &Path) -> Result<BTreeMap<String, Vec<u8>>, String> {
+    if !cache.join(MANIFEST_FILE).exists() {
+        convert_weights(src, cache).map_err(|e| e.to_string())?;
+    }
+    let mut files = BTreeMap::new();
+    for n in [MANIFEST_FILE, WEIGHTS_F16_FILE, TOKENIZER_FILE] {
+        files.insert(n.to_string(), read(&cache.join(n))?);
+    }
+    Ok(files)
+}
+
+pub fn init(a: InitArgs) -> Result<(), String> {
+    let dev = burn::tensor::Device::flex();
+    let (vcfg, dcfg) = match a.preset.as_str() {
+        "web" => (VaeConfig::web(), DenoiserConfig::web()),
+        "paper" => (VaeConfig::paper(), DenoiserConfig::paper()),
+        p => return Err(format!("unknown preset {p:?}: use web or paper")),
+    };
+    let vae = Vae::new(&vcfg, &dev).map_err(|e| e.to_string())?;
+    let den = dcfg.init(&dev)?;
+    let mut files = text_files(&a.text_encoder, &a.text_encoder.join("served"))?;
+    files.insert("vae.bin".into(), vae.to_bytes().map_err(|e| e.to_string())?);
+    files.insert("denoiser.bin".into(), den.to_bytes(&dcfg)?);
+    files.insert("Mean.npy".into(), read(&a.dataset.join("Mean.npy"))?);
+    files.insert("Std.npy".into(), read(&a.dataset.join("Std.npy"))?);
+    write_bundle(&a.out, files, &format!("untrained ({} preset, random weights)", a.preset), Limits::default())?;
+    println!("wrote an untrained {} bundle to {}", a.preset, a.out.display());
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct GenArgs {
+    /// What the motion should show, e.g. "a person waves with the right hand".
+    #[arg(long)]
+    pub prompt: String,
+    /// Length in seconds (rounded down to a multiple of 4 frames at 20 fps).
+    #[arg(long, conflicts_with = "frames")]
+    pub seconds: Option<f64>,
+    /// Length in frames at 20 fps (a multiple of 4).
+    #[arg(long)]
+    pub frames: Option<usize>,
+    #[arg(long, default_value_t = 50)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 7.5)]
+    pub guidance: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Model bundle folder.
+    #[arg(long, default_value = "web/model")]
+    pub model: PathBuf,
+    /// flex or ndarray.
+    #[arg(long, default_value = "flex")]
+    pub backend: String,
+    /// Output file: .json (joints and attention), .bvh or .npy (HumanML3D features).
+    #[arg(long, short)]
+    pub out: PathBuf,
+}
+
+impl GenArgs {
+    fn request(&self) -> Result<GenerateRequest, String> {
+        let frames = match (self.frames, self.seconds) {
+            (Some(f), _) => f,
+            (None, Some(s)) if s.is_finite() && s > 0.0 => ((s * 20.0) as usize) / 4 * 4,
+            (None, Some(s)) => return Err(format!("seconds must be a positive number, got {s}")),
+            (None, None) => 120,
+        };
+        Ok(GenerateRequest { prompt: self.prompt.clone(), frames, steps: self.steps, guidance: self.guidance, seed: self.seed })
+    }
+}
+
+fn bar(steps: usize) -> ProgressBar {
+    let b = ProgressBar::new(steps as u64);
+    b.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} steps [{elapsed}<{eta}] {per_sec}").unwrap());
+    b
+}
+
+/// Write a motion as JSON, BVH or .npy, by the file's extension.
+pub fn write_motion(path: &Path, m: &Motion) -> Result<(), String> {
+    let io = |e: std::io::Error| format!("{}: {e}", path.display());
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("json") => std::fs::write(path, salad::pipeline::motion_json(m)).map_err(io),
+        Some("bvh") => std::fs::write(path, salad::bvh::write_bvh(&HUMANML3D, &m.poses(), m.fps)?).map_err(io),
+        Some("npy") => npy::write(path, &[m.frames, 263], &m.features),
+        _ => Err(format!("{}: the output must end in .json, .bvh or .npy", path.display())),
+    }
+}
+
+fn load(model: &Path, backend: &str) -> Result<Salad, String> {
+    Salad::load_dir(model, &device(backend)?).map_err(|e| e.to_string())
+}
+
+pub fn generate(a: GenArgs) -> Result<(), String> {
+    let req = a.request()?;
+    let salad = load(&a.model, &a.backend)?;
+    let b = bar(req.steps);
+    let m = salad.generate(&req, &mut |i: usize, _: usize| {
+        b.set_position(i as u64);
+        true
+    }).map_err(|e| e.to_string())?;
+    b.finish_and_clear();
+    write_motion(&a.out, &m)?;
+    println!("wrote {} ({} frames, {:.1} s)", a.out.display(), m.frames, m.frames as f64 / m.fps);
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct EditArgs {
+    #[command(flatten)]
+    pub source: GenArgs,
+    /// word-swap, refine, reweight or mirror.
+    #[arg(long)]
+    pub kind: String,
+    /// The edited prompt (word-swap, refine).
+    #[arg(long)]
+    pub target: Option<String>,
+    /// Fraction of the steps that use the source's cross-attention (word-swap): τ = (1 − f)·T.
+    #[arg(long, default_value_t = 0.2)]
+    pub swap_fraction: f64,
+    /// The word to re-weight.
+    #[arg(long)]
+    pub word: Option<String>,
+    /// Re-weighting scale in [−3, 3].
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    pub scale: f64,
+    /// lower, upper or all (mirror).
+    #[arg(long, default_value = "all")]
+    pub mirror: String,
+    /// Fraction of the steps with the source's self-attention injected.
+    #[arg(long, default_value_t = 0.2)]
+    pub self_attn_fraction: f64,
+    /// Where to write the source motion as well (same formats as --out).
+    #[arg(long)]
+    pub source_out: Option<PathBuf>,
+}
+
+pub fn edit(a: EditArgs) -> Result<(), String> {
+    let need = |o: &Option<String>, what: &str| o.clone().ok_or(format!("--kind {} needs --{what}", a.kind));
+    let edit = match a.kind.as_str() {
+        "word-swap" => Edit::WordSwap { target: need(&a.target, "target")?, source_fraction: a.swap_fraction },
+        "refine" => Edit::Refine { target: need(&a.target, "target")? },
+        "reweight" => Edit::Reweight { word: need(&a.word, "word")?, scale: a.scale },
+        "mirror" => Edit::Mirror { mode: a.mirror.clone() },
+        k => return Err(format!("unknown edit kind {k:?}: use word-swap, refine, reweight or mirror")),
+    };
+    let req = EditRequest { source: a.source.request()?, edit, self_attn_fraction: a.self_attn_fraction };
+    let salad = load(&a.source.model, &a.source.backend)?;
+    let b = bar(req.source.steps);
+    let (src, edited) = salad.edit(&req, &mut |i: usize, _: usize| {
+        b.set_position(i as u64);
+        true
+    }).map_err(|e| e.to_string())?;
+    b.finish_and_clear();
+    write_motion(&a.source.out, &edited)?;
+    if let Some(p) = &a.source_out {
+        write_motion(p, &src)?;
+    }
+    println!("wrote {}", a.source.out.display());
+    Ok(())
+}

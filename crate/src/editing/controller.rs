@@ -1,0 +1,240 @@
+//! The attention controller of zero-shot editing (SALAD's Algorithm 1, in
+//! the manner of Prompt-to-Prompt). The source and the edited generation
+//! run in lockstep in one batch, `[source uncond, source cond, edit uncond,
+//! edit cond]`, so every map of the source is at hand when the same map of
+//! the edit is computed: nothing is stored across steps or layers.
+//! Only the edited conditional branch is changed; it keeps its own values V.
+
+use crate::denoiser::{AttentionController, AttnKind, AttnSite};
+use crate::skeleton::topology::BODY_PART_MIRROR;
+use burn::tensor::{Int, Tensor, TensorData};
+
+/// Which counterpart body parts mirroring swaps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MirrorMode {
+    /// Left and right leg.
+    Lower,
+    /// Left and right arm.
+    Upper,
+    All,
+}
+
+impl MirrorMode {
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "lower" => Ok(MirrorMode::Lower),
+            "upper" => Ok(MirrorMode::Upper),
+            "all" => Ok(MirrorMode::All),
+            _ => Err(format!("mirror mode must be lower, upper or all, got {s:?}")),
+        }
+    }
+
+    /// Body-part permutation: part p takes the map of part perm[p].
+    pub fn permutation(&self) -> [usize; 7] {
+        let mut p = [0, 1, 2, 3, 4, 5, 6];
+        for (j, m) in BODY_PART_MIRROR.iter().enumerate() {
+            let legs = j == 1 || j == 2;
+            let arms = j == 4 || j == 5;
+            if (legs && *self != MirrorMode::Upper) || (arms && *self != MirrorMode::Lower) {
+                p[j] = *m;
+            }
+        }
+        p
+    }
+}
+
+/// How the edited branch's cross-attention is formed from the source's.
+#[derive(Debug, Clone)]
+pub enum CrossEdit {
+    /// Source maps for the first `fraction` of the steps (τ = (1 − fraction)·T),
+    /// carried to the target's tokens by `columns[j]` = (source token, weight)
+    /// pairs; a swapped word of n pieces shares its source word's attention.
+    WordSwap { fraction: f64, columns: Vec<Vec<(usize, f32)>> },
+    /// `map[j]`: the source token of edited token j, None for a new token.
+    Refine { map: Vec<Option<usize>> },
+    /// Columns of the chosen tokens scaled by `scale`, no renormalisation.
+    Reweight { tokens: Vec<usize>, scale: f64 },
+    Mirror { mode: MirrorMode },
+}
+
+pub struct EditController {
+    pub cross: CrossEdit,
+    /// Source self-attention maps are injected for this fraction of the steps.
+    pub self_attn_fraction: f64,
+    /// Current step and step count (set by the sampler before each step).
+    pub step: usize,
+    pub steps: usize,
+    /// Running sum of cross maps (averaged over heads) of source and edit, [T·7, L] each.
+    pub heat: [Option<Tensor<2>>; 2],
+    pub heat_count: usize,
+}
+
+impl EditController {
+    pub fn new(cross: CrossEdit, self_attn_fraction: f64, steps: usize) -> Self {
+        EditController { cross, self_attn_fraction, step: 0, steps, heat: [None, None], heat_count: 0 }
+    }
+
+    fn fraction(&self) -> f64 {
+        self.step as f64 / self.steps.max(1) as f64
+    }
+
+    /// The edited conditional block of a cross map from the source's and its own.
+    pub fn edit_cross(&self, src: Tensor<4>, own: Tensor<4>) -> Tensor<4> {
+        let device = src.device();
+        match &self.cross {
+            CrossEdit::WordSwap { fraction, columns } => {
+                if self.fraction() >= *fraction {
+                    return own;
+                }
+                let l = src.dims()[3];
+                let mut m = vec![0f32; l * l];
+                for (j, col) in columns.iter().enumerate().take(l) {
+                    for &(i, w) in col {
+                        if i < l {
+                            m[i * l + j] += w;
+                        }
+                    }
+                }
+                src.matmul(Tensor::<2>::from_data(TensorData::new(m, [l, l]), &device).unsqueeze::<4>())
+            }
+            CrossEdit::Refine { map } => {
+                let l = src.dims()[3];
+                let idx: Vec<i64> = (0..l).map(|j| map.get(j).copied().flatten().unwrap_or(0) as i64).collect();
+                let keep: Vec<f32> = (0..l).map(|j| if map.get(j).copied().flatten().is_some() { 1.0 } else { 0.0 }).collect();
+                let idx = Tensor::<1, Int>::from_data(TensorData::new(idx, [l]), &device);
+                let keep = Tensor::<1>::from_data(TensorData::new(keep, [l]), &device).reshape([1, 1, 1, l]);
+                src.select(3, idx) * keep.clone() + own * (keep.neg() + 1.0)
+            }
+            CrossEdit::Reweight { tokens, scale } => {
+                let l = src.dims()[3];
+                let w: Vec<f32> = (0..l).map(|j| if tokens.contains(&j) { *scale as f32 } else { 1.0 }).collect();
+                src * Tensor::<1>::from_data(TensorData::new(w, [l]), &device).reshape([1, 1, 1, l])
+            }
+            CrossEdit::Mirror { mode } => mirror_rows(src, *mode),
+        }
+    }
+}
+
+/// Swap the rows (latent tokens t·7 + j) of counterpart body parts in a cross map [N, H, T·7, L].
+pub fn mirror_rows(w: Tensor<4>, mode: MirrorMode) -> Tensor<4> {
+    let rows = w.dims()[2];
+    let perm = mode.permutation();
+    let idx: Vec<i64> = (0..rows).map(|r| (r / 7 * 7 + perm[r % 7]) as i64).collect();
+    let idx = Tensor::<1, Int>::from_data(TensorData::new(idx, [rows]), &w.device());
+    w.select(2, idx)
+}
+
+/// Split a lockstep map into its four blocks along the batch dimension.
+fn blocks(w: Tensor<4>) -> Vec<Tensor<4>> {
+    w.chunk(4, 0)
+}
+
+impl AttentionController for EditController {
+    fn attention(&mut self, site: AttnSite, w: Tensor<4>) -> Tensor<4> {
+        let mut b = blocks(w);
+        match site.kind {
+            AttnKind::Temporal | AttnKind::Skeletal => {
+                if self.fraction() < self.self_attn_fraction {
+                    b[3] = b[1].clone();
+                }
+            }
+            AttnKind::Cross => {
+                b[3] = self.edit_cross(b[1].clone(), b[3].clone());
+                for (k, blk) in [(0, &b[1]), (1, &b[3])] {
+                    let m = blk.clone().mean_dim(1).squeeze_dims::<2>(&[0, 1]);
+                    self.heat[k] = Some(match self.heat[k].take() {
+                        Some(h) => h + m,
+                        None => m,
+                    });
+                }
+                self.heat_count += 1;
+            }
+        }
+        Tensor::cat(b, 0)
+    }
+}
+
+/// The controller of plain generation: records the cross maps of the
+/// conditional branch (batch `[uncond, cond]`) for the heat map.
+#[derive(Default)]
+pub struct HeatMap {
+    pub sum: Option<Tensor<2>>,
+    pub count: usize,
+}
+
+impl AttentionController for HeatMap {
+    fn attention(&mut self, site: AttnSite, w: Tensor<4>) -> Tensor<4> {
+        if site.kind == AttnKind::Cross {
+            let n = w.dims()[0];
+            let m = w.clone().narrow(0, n - 1, 1).mean_dim(1).squeeze_dims::<2>(&[0, 1]);
+            self.sum = Some(match self.sum.take() {
+                Some(h) => h + m,
+                None => m,
+            });
+            self.count += 1;
+        }
+        w
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::{Device, Distribution};
+
+    fn map(device: &Device) -> Tensor<4> {
+        Tensor::random([1, 2, 4 * 7, 5], Distribution::Uniform(0.0, 1.0), device)
+    }
+
+    #[test]
+    fn mirroring_twice_is_the_identity() {
+        let d = Device::default();
+        let w = map(&d);
+        for mode in [MirrorMode::Lower, MirrorMode::Upper, MirrorMode::All] {
+            let back = mirror_rows(mirror_rows(w.clone(), mode), mode);
+            let e: f32 = (back - w.clone()).abs().max().into_scalar();
+            assert_eq!(e, 0.0);
+            let once: f32 = (mirror_rows(w.clone(), mode) - w.clone()).abs().max().into_scalar();
+            assert!(once > 0.0, "{mode:?} changed nothing");
+        }
+        assert_eq!(MirrorMode::Lower.permutation(), [0, 2, 1, 3, 4, 5, 6]);
+        assert_eq!(MirrorMode::All.permutation(), [0, 2, 1, 3, 5, 4, 6]);
+    }
+
+    #[test]
+    fn reweight_by_one_changes_nothing() {
+        let d = Device::default();
+        let (src, own) = (map(&d), map(&d));
+        let c = EditController::new(CrossEdit::Reweight { tokens: vec![2, 3], scale: 1.0 }, 0.2, 50);
+        let e: f32 = (c.edit_cross(src.clone(), own) - src.clone()).abs().max().into_scalar();
+        assert_eq!(e, 0.0);
+        let c = EditController::new(CrossEdit::Reweight { tokens: vec![2], scale: -2.0 }, 0.2, 50);
+        let out = c.edit_cross(src.clone(), src.clone());
+        let col: f32 = (out.narrow(3, 2, 1) + src.narrow(3, 2, 1) * 2.0).abs().max().into_scalar();
+        assert!(col < 1e-6);
+    }
+
+    #[test]
+    fn refine_takes_aligned_source_columns() {
+        let d = Device::default();
+        let (src, own) = (map(&d), map(&d));
+        let c = EditController::new(CrossEdit::Refine { map: vec![Some(0), Some(1), None, Some(2), Some(3)] }, 0.2, 50);
+        let out = c.edit_cross(src.clone(), own.clone());
+        let e = |a: Tensor<4>, b: Tensor<4>| -> f32 { (a - b).abs().max().into_scalar() };
+        assert_eq!(e(out.clone().narrow(3, 0, 2), src.clone().narrow(3, 0, 2)), 0.0);
+        assert_eq!(e(out.clone().narrow(3, 2, 1), own.narrow(3, 2, 1)), 0.0);
+        assert_eq!(e(out.narrow(3, 3, 2), src.narrow(3, 2, 2)), 0.0);
+    }
+
+    #[test]
+    fn word_swap_uses_source_maps_early_only() {
+        let d = Device::default();
+        let (src, own) = (map(&d), map(&d));
+        let columns = (0..5).map(|j| vec![(j, 1.0)]).collect();
+        let mut c = EditController::new(CrossEdit::WordSwap { fraction: 0.2, columns }, 0.2, 50);
+        c.step = 9;
+        assert_eq!((c.edit_cross(src.clone(), own.clone()) - src.clone()).abs().max().into_scalar::<f32>(), 0.0);
+        c.step = 10;
+        assert_eq!((c.edit_cross(src, own.clone()) - own).abs().max().into_scalar::<f32>(), 0.0);
+    }
+}

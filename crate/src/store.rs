@@ -1,0 +1,40 @@
+//! Self-describing weights files: a magic tag, a format version, the model's
+//! config as JSON, then burn's parameter record. One file rebuilds a model,
+//! natively and in the browser.
+//!
+//! Layout (little-endian): magic (8 bytes), version (u32), JSON length (u32),
+//! JSON, record bytes.
+
+use serde::{de::DeserializeOwned, Serialize};
+
+/// Pack a config and a parameter record.
+pub fn pack(magic: &[u8; 8], version: u32, config: &impl Serialize, record: &[u8]) -> Result<Vec<u8>, String> {
+    let json = serde_json::to_vec(config).map_err(|e| e.to_string())?;
+    let mut out = Vec::with_capacity(16 + json.len() + record.len());
+    out.extend_from_slice(magic);
+    out.extend_from_slice(&version.to_le_bytes());
+    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
+    out.extend_from_slice(&json);
+    out.extend_from_slice(record);
+    Ok(out)
+}
+
+/// Split a file made by [`pack`] into its config and record, checking the
+/// tag and version; `what` names the file kind in errors.
+pub fn unpack<'a, C: DeserializeOwned>(magic: &[u8; 8], version: u32, bytes: &'a [u8], what: &str) -> Result<(C, &'a [u8]), String> {
+    if bytes.len() < 16 || &bytes[..8] != magic {
+        return Err(format!("not a {what} weights file (bad magic number)"));
+    }
+    let v = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
+    if v != version {
+        return Err(format!("{what} weights of format version {v}; this build reads version {version}"));
+    }
+    let n = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+    let json = bytes.get(16..16 + n).ok_or(format!("{what} weights file is truncated (config cut off)"))?;
+    let config = serde_json::from_slice(json).map_err(|e| format!("{what} weights file has a corrupt config: {e}"))?;
+    let record = &bytes[16 + n..];
+    if record.is_empty() {
+        return Err(format!("{what} weights file is truncated (no parameters)"));
+    }
+    Ok((config, record))
+}

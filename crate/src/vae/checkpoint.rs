@@ -1,0 +1,147 @@
+//! Training checkpoints: everything a resumed run needs to go on where the
+//! interrupted one stopped.
+//!
+//! ```text
+//! out_dir/checkpoint/model.bpk    parameters (burnpack record, with parameter ids)
+//! out_dir/checkpoint/optim.bpk    AdamW moments and step counts (keyed by those ids)
+//! out_dir/checkpoint/state.json   step, data RNG state, configs, best validation MPJPE
+//! ```
+//!
+//! A checkpoint is written to `checkpoint.tmp/` and swapped in by renames,
+//! so an interruption leaves either the old or the new one
+//! (`checkpoint.old/` is read when `checkpoint/` is missing).
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use burn::optim::ModuleOptimizer;
+use burn::store::ModuleRecord;
+use burn::tensor::{Bytes, Device};
+use rand::rngs::ChaCha8Rng;
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+
+use super::{Vae, VaeConfig};
+
+/// A ChaCha8 stream position, in JSON-safe form.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RngState {
+    pub seed: [u8; 32],
+    pub stream: u64,
+    /// u128 as a decimal string (JSON numbers stop at 2^53).
+    pub word_pos: String,
+}
+
+impl RngState {
+    pub fn of(rng: &ChaCha8Rng) -> Self {
+        RngState { seed: rng.get_seed(), stream: rng.get_stream(), word_pos: rng.get_word_pos().to_string() }
+    }
+
+    pub fn restore(&self) -> Result<ChaCha8Rng, String> {
+        let pos: u128 = self.word_pos.parse().map_err(|e| format!("bad RNG position {:?}: {e}", self.word_pos))?;
+        let mut rng = ChaCha8Rng::from_seed(self.seed);
+        rng.set_stream(self.stream);
+        rng.set_word_pos(pos);
+        Ok(rng)
+    }
+}
+
+/// The small part of a checkpoint.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainState {
+    /// Optimizer steps done.
+    pub step: usize,
+    pub rng: RngState,
+    pub vae: VaeConfig,
+    /// The training configuration of the run, as JSON (for the record).
+    pub train_config: serde_json::Value,
+    pub best_mpjpe_mm: Option<f64>,
+    /// Training time so far, over all sessions.
+    pub elapsed_s: f64,
+}
+
+fn dir(out_dir: &Path, name: &str) -> PathBuf {
+    out_dir.join(name)
+}
+
+/// Writes a checkpoint of `model`, `optim` and `state` into `out_dir`.
+pub fn save(out_dir: &Path, model: &Vae, optim: &ModuleOptimizer, state: &TrainState) -> Result<(), String> {
+    let (tmp, cur, old) = (dir(out_dir, "checkpoint.tmp"), dir(out_dir, "checkpoint"), dir(out_dir, "checkpoint.old"));
+    let io = |p: &Path, e: std::io::Error| format!("{}: {e}", p.display());
+    if tmp.exists() {
+        fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    }
+    fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    let model_bytes = model.clone().into_record().into_bytes().map_err(|e| format!("model record: {e}"))?;
+    fs::write(tmp.join("model.bpk"), &*model_bytes).map_err(|e| io(&tmp, e))?;
+    let optim_bytes = optim.into_bytes().map_err(|e| format!("optimizer record: {e}"))?;
+    fs::write(tmp.join("optim.bpk"), &*optim_bytes).map_err(|e| io(&tmp, e))?;
+    let json = serde_json::to_vec_pretty(state).map_err(|e| e.to_string())?;
+    fs::write(tmp.join("state.json"), json).map_err(|e| io(&tmp, e))?;
+    if old.exists() {
+        fs::remove_dir_all(&old).map_err(|e| io(&old, e))?;
+    }
+    if cur.exists() {
+        fs::rename(&cur, &old).map_err(|e| io(&cur, e))?;
+    }
+    fs::rename(&tmp, &cur).map_err(|e| io(&tmp, e))?;
+    if old.exists() {
+        fs::remove_dir_all(&old).map_err(|e| io(&old, e))?;
+    }
+    Ok(())
+}
+
+/// A loaded checkpoint.
+pub struct Loaded {
+    pub model: Vae,
+    pub optim: ModuleOptimizer,
+    pub state: TrainState,
+}
+
+/// Reads the checkpoint in `out_dir` (if any) onto `device`; `optim` is a
+/// fresh optimizer of the right kind that receives the saved state.
+pub fn load(out_dir: &Path, optim: ModuleOptimizer, device: &Device) -> Result<Option<Loaded>, String> {
+    let cur = dir(out_dir, "checkpoint");
+    let old = dir(out_dir, "checkpoint.old");
+    let d = if cur.join("state.json").exists() {
+        cur
+    } else if old.join("state.json").exists() {
+        old
+    } else {
+        return Ok(None);
+    };
+    let read = |name: &str| fs::read(d.join(name)).map_err(|e| format!("{}: {e}", d.join(name).display()));
+    let state: TrainState =
+        serde_json::from_slice(&read("state.json")?).map_err(|e| format!("{}: corrupt state: {e}", d.display()))?;
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(read("model.bpk")?))
+        .map_err(|e| format!("{}: corrupt model record: {e}", d.display()))?;
+    let model = Vae::new(&state.vae, device)
+        .map_err(|e| e.to_string())?
+        .try_load_record(record)
+        .map_err(|e| format!("{}: model record does not fit: {e}", d.display()))?;
+    let optim = optim
+        .from_bytes(Bytes::from_bytes_vec(read("optim.bpk")?))
+        .map_err(|e| format!("{}: corrupt optimizer record: {e}", d.display()))?;
+    Ok(Some(Loaded { model, optim, state }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::RngExt;
+
+    #[test]
+    fn rng_state_roundtrips() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for _ in 0..1001 {
+            let _: u32 = rng.random();
+        }
+        let state = RngState::of(&rng);
+        let json = serde_json::to_string(&state).unwrap();
+        let mut back = serde_json::from_str::<RngState>(&json).unwrap().restore().unwrap();
+        let a: Vec<u64> = (0..10).map(|_| rng.random()).collect();
+        let b: Vec<u64> = (0..10).map(|_| back.random()).collect();
+        assert_eq!(a, b);
+    }
+}

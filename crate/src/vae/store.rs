@@ -1,0 +1,124 @@
+//! Weights files: the architecture and the parameters in one blob, so a
+//! file alone rebuilds the VAE, natively and in the browser.
+//!
+//! Layout (little-endian): `b"SALADVAE"`, format version (u32), length of the
+//! JSON [`VaeConfig`] (u32), that JSON, then burn's burnpack record of the
+//! parameters (`Module::into_record().into_bytes()`).
+
+use burn::module::Module;
+use burn::store::ModuleRecord;
+use burn::tensor::{Bytes, Device};
+
+use super::{Vae, VaeConfig, VaeError};
+
+const MAGIC: &[u8; 8] = b"SALADVAE";
+const VERSION: u32 = 1;
+
+impl Vae {
+    /// The weights file as bytes (see the module docs for the layout).
+    pub fn to_bytes(&self) -> Result<Vec<u8>, VaeError> {
+        let config = serde_json::to_vec(&self.config).map_err(|e| VaeError::Format(e.to_string()))?;
+        let record = self.clone().into_record().into_bytes().map_err(|e| VaeError::Format(e.to_string()))?;
+        let mut out = Vec::with_capacity(16 + config.len() + record.len());
+        out.extend_from_slice(MAGIC);
+        out.extend_from_slice(&VERSION.to_le_bytes());
+        out.extend_from_slice(&(config.len() as u32).to_le_bytes());
+        out.extend_from_slice(&config);
+        out.extend_from_slice(&record);
+        Ok(out)
+    }
+
+    /// Rebuilds a VAE from [`Vae::to_bytes`]'s output, on `device`.
+    pub fn load_bytes(bytes: &[u8], device: &Device) -> Result<Self, VaeError> {
+        let (config, record) = split(bytes)?;
+        let vae = Vae::new(&config, device)?;
+        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(record.to_vec()))
+            .map_err(|e| VaeError::Format(format!("the parameter record is corrupt: {e}")))?;
+        vae.try_load_record(record).map_err(|e| VaeError::Format(format!("the weights do not fit this VAE: {e}")))
+    }
+
+    /// Writes the weights file atomically (a temporary file, then a rename).
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn save_weights(&self, path: &std::path::Path) -> Result<(), VaeError> {
+        let io = |e: std::io::Error| VaeError::Format(format!("{}: {e}", path.display()));
+        let tmp = path.with_extension("tmp");
+        std::fs::write(&tmp, self.to_bytes()?).map_err(io)?;
+        std::fs::rename(&tmp, path).map_err(io)
+    }
+
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn load_weights(path: &std::path::Path, device: &Device) -> Result<Self, VaeError> {
+        let bytes = std::fs::read(path).map_err(|e| VaeError::Format(format!("{}: {e}", path.display())))?;
+        Self::load_bytes(&bytes, device).map_err(|e| VaeError::Format(format!("{}: {e}", path.display())))
+    }
+}
+
+/// Splits a weights file into its config and its parameter record.
+fn split(bytes: &[u8]) -> Result<(VaeConfig, &[u8]), VaeError> {
+    let bad = |m: &str| VaeError::Format(m.to_string());
+    if bytes.len() < 16 || &bytes[..8] != MAGIC {
+        return Err(bad("not a SALAD VAE weights file (bad magic number)"));
+    }
+    let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
+    if version != VERSION {
+        return Err(VaeError::Format(format!("weights file version {version}, this build reads version {VERSION}")));
+    }
+    let len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+    let json = bytes.get(16..16 + len).ok_or_else(|| bad("weights file is truncated (config)"))?;
+    let config: VaeConfig =
+        serde_json::from_slice(json).map_err(|e| VaeError::Format(format!("weights file config is corrupt: {e}")))?;
+    Ok((config, &bytes[16 + len..]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vae::tests::{device, to_vec};
+    use burn::tensor::{Distribution, Tensor};
+
+    fn roundtrip_on(dev: Device) {
+        let vae = Vae::new(&VaeConfig::paper(), &dev).unwrap();
+        let z = Tensor::<4>::random([2, 5, 7, 32], Distribution::Normal(0.0, 1.0), &dev);
+        let before = to_vec(vae.decode(z.clone()).unwrap());
+        let bytes = vae.to_bytes().unwrap();
+        let loaded = Vae::load_bytes(&bytes, &dev).unwrap();
+        assert_eq!(loaded.config, vae.config);
+        let after = to_vec(loaded.decode(z).unwrap());
+        // Bit for bit.
+        assert!(before.iter().zip(&after).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+
+    #[test]
+    fn save_load_decode_is_bit_exact_on_flex() {
+        roundtrip_on(Device::flex());
+    }
+
+    #[test]
+    #[allow(deprecated)]
+    fn save_load_decode_is_bit_exact_on_ndarray() {
+        roundtrip_on(Device::ndarray());
+    }
+
+    #[test]
+    fn corrupt_and_mismatched_files_are_errors() {
+        let dev = device();
+        let vae = Vae::new(&VaeConfig::paper(), &dev).unwrap();
+        let bytes = vae.to_bytes().unwrap();
+        let msg = |b: &[u8]| Vae::load_bytes(b, &dev).unwrap_err().to_string();
+        assert!(msg(b"hello").contains("magic"));
+        assert!(msg(&bytes[..20]).contains("truncated") || msg(&bytes[..20]).contains("corrupt"));
+        assert!(msg(&bytes[..bytes.len() / 2]).contains("corrupt"));
+        let mut wrong_version = bytes.clone();
+        wrong_version[8] = 9;
+        assert!(msg(&wrong_version).contains("version"));
+        // A file whose config says 16 channels but whose record holds 32.
+        let small = Vae::new(&VaeConfig { latent_dim: 16, ..VaeConfig::paper() }, &dev).unwrap();
+        let (_, record) = split(&bytes).unwrap();
+        let mut franken = small.to_bytes().unwrap();
+        let (_, small_record) = split(&franken).unwrap();
+        let keep = franken.len() - small_record.len();
+        franken.truncate(keep);
+        franken.extend_from_slice(record);
+        assert!(msg(&franken).contains("do not fit"), "{}", msg(&franken));
+    }
+}
