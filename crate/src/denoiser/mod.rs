@@ -3,10 +3,13 @@
 //! (cross-attention).
 
 pub mod attention;
+pub mod data;
 pub mod embedding;
 pub mod layer;
 pub mod model;
 pub mod store;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod train;
 
 pub use attention::{AttentionController, AttnKind, AttnSite, NoControl};
 pub use model::{Conditioning, Denoiser, DenoiserConfig};

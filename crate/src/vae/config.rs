@@ -38,7 +38,7 @@ impl VaeConfig {
         if self.latent_dim == 0 {
             return Err("latent_dim must be positive".into());
         }
-        if self.kernel_size % 2 == 0 {
+        if self.kernel_size.is_multiple_of(2) {
             return Err(format!("kernel_size must be odd, got {}", self.kernel_size));
         }
         if !(0.0..1.0).contains(&self.dropout) {

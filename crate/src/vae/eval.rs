@@ -67,7 +67,9 @@ pub fn decode_features(vae: &Vae, z: Tensor<4>, norm: &Normalizer) -> Result<Vec
     let x = vae.decode(z)?;
     let [_, n, dim] = x.dims();
     let data = x.into_data().try_into_vec_as::<f32>().map_err(|e| VaeError::Format(format!("{e:?}")))?;
-    Ok((0..b).map(|i| norm.denormalize(&Features { dim, data: data[i * n * dim..(i + 1) * n * dim].to_vec() })).collect())
+    Ok((0..b)
+        .map(|i| norm.denormalize(&Features { dim, data: data[i * n * dim..(i + 1) * n * dim].to_vec() }))
+        .collect())
 }
 
 /// Mean per-joint position error in millimetres between two clips of the same length.

@@ -31,7 +31,7 @@ pub use eval::{decode_features, encode_features, mpjpe_mm, reconstruct, validate
 pub use loss::{vae_loss, LossValues, LossWeights, VaeLoss};
 pub use model::{reparameterize, Vae, VaeOutput, TIME_DOWNSAMPLE};
 #[cfg(not(target_arch = "wasm32"))]
-pub use train::{train, TrainConfig, TrainReport};
+pub use train::{train, train_on, TrainConfig, TrainReport};
 
 /// Errors of the VAE: bad shapes, bad configs, bad weights files.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

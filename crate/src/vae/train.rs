@@ -213,7 +213,7 @@ pub fn train_on(
     out_dir: &Path,
     resume: bool,
 ) -> Result<TrainReport, String> {
-    if cfg.window % super::TIME_DOWNSAMPLE != 0 || cfg.window == 0 || cfg.batch_size == 0 {
+    if !cfg.window.is_multiple_of(super::TIME_DOWNSAMPLE) || cfg.window == 0 || cfg.batch_size == 0 {
         return Err(format!("window {} must be a positive multiple of 4, batch size positive", cfg.window));
     }
     if normalizer.dim() != 12 * JOINTS - 1 {

@@ -3,6 +3,7 @@
 
 mod data_cmd;
 mod gen_cmd;
+mod train_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -24,6 +25,10 @@ enum Command {
     ExportBvh(data_cmd::ExportArgs),
     /// Write a model bundle with random weights (the page and CLI run on it before training).
     InitModel(gen_cmd::InitArgs),
+    /// Train the VAE on a dataset folder.
+    TrainVae(train_cmd::VaeArgs),
+    /// Train the denoiser on a dataset folder with a trained VAE.
+    TrainDenoiser(train_cmd::DenoiserArgs),
     /// Generate a motion from a text prompt.
     Generate(gen_cmd::GenArgs),
     /// Generate a motion and an edit of it (word swap, refinement, re-weighting, mirroring).
@@ -37,6 +42,8 @@ fn main() -> ExitCode {
         Command::Strip(a) => data_cmd::strip(a),
         Command::ExportBvh(a) => data_cmd::export_bvh(a),
         Command::InitModel(a) => gen_cmd::init(a),
+        Command::TrainVae(a) => train_cmd::vae(a),
+        Command::TrainDenoiser(a) => train_cmd::denoiser(a),
         Command::Generate(a) => gen_cmd::generate(a),
         Command::Edit(a) => gen_cmd::edit(a),
     };

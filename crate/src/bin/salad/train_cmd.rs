@@ -1,0 +1,183 @@
+//! Training commands.
+
+use clap::Args;
+use salad::data::loader::load_split;
+use salad::vae::{TrainConfig, VaeConfig};
+use std::path::PathBuf;
+
+#[derive(Args)]
+pub struct VaeArgs {
+    /// Dataset folder (the builder's output, or HumanML3D / KIT-ML).
+    #[arg(long, default_value = "data/mocap")]
+    pub dataset: PathBuf,
+    /// Run folder: checkpoints, weights, log.
+    #[arg(long, default_value = "runs/vae")]
+    pub out: PathBuf,
+    /// web or paper.
+    #[arg(long, default_value = "web")]
+    pub preset: String,
+    #[arg(long, default_value_t = 20_000)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 64)]
+    pub batch: usize,
+    /// Frames per training window (a multiple of 4; clips shorter are skipped).
+    #[arg(long, default_value_t = 40)]
+    pub window: usize,
+    /// flex or ndarray.
+    #[arg(long, default_value = "flex")]
+    pub backend: String,
+    #[arg(long, default_value_t = 2e-4)]
+    pub lr: f64,
+    #[arg(long, default_value_t = 2000)]
+    pub warmup: usize,
+    #[arg(long, default_value_t = 1000)]
+    pub val_every: usize,
+    /// Validate on at most this many val clips.
+    #[arg(long, default_value_t = 200)]
+    pub val_clips: usize,
+    #[arg(long, default_value_t = 5.0)]
+    pub checkpoint_minutes: f64,
+    #[arg(long, default_value_t = 1234)]
+    pub seed: u64,
+    /// Continue from the run folder's last checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+}
+
+pub fn vae(a: VaeArgs) -> Result<(), String> {
+    let vae = match a.preset.as_str() {
+        "web" => VaeConfig::web(),
+        "paper" => VaeConfig::paper(),
+        p => return Err(format!("unknown preset {p:?}: use web or paper")),
+    };
+    let train = load_split(&a.dataset, "train", 1)?;
+    let val = load_split(&a.dataset, "val", 1)?;
+    let cfg = TrainConfig {
+        vae,
+        seed: a.seed,
+        batch_size: a.batch,
+        window: a.window,
+        max_steps: a.steps,
+        lr: a.lr,
+        warmup_steps: a.warmup,
+        checkpoint_minutes: a.checkpoint_minutes,
+        val_every: a.val_every,
+        val_max_clips: Some(a.val_clips),
+        ..TrainConfig::default()
+    };
+    let feats = |d: &salad::data::loader::Dataset| d.clips.iter().map(|c| c.features.clone()).collect::<Vec<_>>();
+    println!("training the VAE on {} clips (val {}), {} steps", train.clips.len(), val.clips.len(), a.steps);
+    let device = super::gen_cmd::device(&a.backend)?.autodiff();
+    let report = salad::vae::train_on(&device, &cfg, &feats(&train), &feats(&val), &train.normalizer, &a.out, a.resume)?;
+    println!("{report:#?}");
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct DenoiserArgs {
+    #[arg(long, default_value = "data/mocap")]
+    pub dataset: PathBuf,
+    /// Trained VAE weights (a run's vae.bin or vae_best.bin).
+    #[arg(long, default_value = "runs/vae-web/vae_best.bin")]
+    pub vae: PathBuf,
+    /// Folder with the float32 text encoder (scripts/text-encoder/setup.sh).
+    #[arg(long, default_value = "build/text-encoder")]
+    pub text_encoder: PathBuf,
+    #[arg(long, default_value = "runs/denoiser-web")]
+    pub out: PathBuf,
+    /// web or paper.
+    #[arg(long, default_value = "web")]
+    pub preset: String,
+    #[arg(long, default_value_t = 50_000)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 32)]
+    pub batch: usize,
+    #[arg(long, default_value_t = 5e-4)]
+    pub lr: f64,
+    #[arg(long, default_value_t = 2000)]
+    pub warmup: usize,
+    #[arg(long, default_value_t = 1000)]
+    pub val_every: usize,
+    #[arg(long, default_value_t = 5.0)]
+    pub checkpoint_minutes: f64,
+    #[arg(long, default_value_t = 1234)]
+    pub seed: u64,
+    #[arg(long)]
+    pub resume: bool,
+    /// Also write a model bundle (what the page and `generate` load) here at the end.
+    #[arg(long)]
+    pub bundle: Option<PathBuf>,
+    #[arg(long, default_value = "flex")]
+    pub backend: String,
+}
+
+pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
+    use salad::denoiser::train::{train, DenoiserTrainConfig};
+    use salad::denoiser::{data::encode_clips, DenoiserConfig};
+    use salad::text::cache::{CacheDType, FeatureCache};
+    use salad::text::weights::{MANIFEST_FILE, TOKENIZER_FILE, WEIGHTS_F16_FILE};
+    let dcfg = match a.preset.as_str() {
+        "web" => DenoiserConfig::web(),
+        "paper" => DenoiserConfig::paper(),
+        p => return Err(format!("unknown preset {p:?}: use web or paper")),
+    };
+    let device = super::gen_cmd::device(&a.backend)?;
+    let train_set = load_split(&a.dataset, "train", 1)?;
+    let val_set = load_split(&a.dataset, "val", 1)?;
+    let vae = salad::vae::Vae::load_weights(&a.vae, &device).map_err(|e| e.to_string())?;
+    // The page's half-precision text encoder, so training sees the features inference sees.
+    let text_files = super::gen_cmd::text_files(&a.text_encoder, &a.text_encoder.join("served"))?;
+    let encoder = salad::text::TextEncoder::from_served_bytes(&text_files[MANIFEST_FILE], &text_files[WEIGHTS_F16_FILE], &text_files[TOKENIZER_FILE], &device)
+        .map_err(|e| e.to_string())?;
+    std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    let cache_path = a.out.join("text_cache.safetensors");
+    let cache = match FeatureCache::load(&cache_path) {
+        Ok(c) if c.check_encoder(&encoder).is_ok() => c,
+        _ => {
+            let mut caps: Vec<&str> = vec![""];
+            for c in train_set.clips.iter().chain(&val_set.clips) {
+                caps.extend(c.captions.iter().map(|l| l.caption.as_str()));
+            }
+            println!("encoding {} captions once", caps.len());
+            let c = FeatureCache::build(&encoder, &caps, CacheDType::F16, 64).map_err(|e| e.to_string())?;
+            c.save(&cache_path).map_err(|e| e.to_string())?;
+            c
+        }
+    };
+    let norm = &train_set.normalizer;
+    let train_lat = encode_clips(&vae, &train_set.clips, norm, &device)?;
+    let val_lat = encode_clips(&vae, &val_set.clips, norm, &device)?;
+    let cfg = DenoiserTrainConfig {
+        denoiser: DenoiserConfig { latent_dim: vae.config.latent_dim, text_dim: encoder.hidden_size(), ..dcfg },
+        seed: a.seed,
+        batch_size: a.batch,
+        max_steps: a.steps,
+        lr: a.lr,
+        warmup_steps: a.warmup,
+        checkpoint_minutes: a.checkpoint_minutes,
+        val_every: a.val_every,
+        ..DenoiserTrainConfig::default()
+    };
+    std::fs::write(a.out.join("train_config.json"), serde_json::to_vec_pretty(&cfg).unwrap()).map_err(|e| e.to_string())?;
+    println!("training the denoiser on {} clips (val {}), {} steps", train_lat.len(), val_lat.len(), a.steps);
+    let bar = indicatif::ProgressBar::new(a.steps as u64);
+    bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} [{elapsed}<{eta}] {per_sec} {msg}").unwrap());
+    let last = train(&device.autodiff(), &cfg, &train_lat, &val_lat, &cache, &a.out, a.resume, |s, l| {
+        bar.set_position(s as u64);
+        bar.set_message(format!("loss {l:.4}"));
+    })?;
+    bar.finish();
+    println!("final training loss {last:.4}");
+    if let Some(dir) = &a.bundle {
+        let read = |p: &std::path::Path| std::fs::read(p).map_err(|e| format!("{}: {e}", p.display()));
+        let mut files = text_files;
+        files.insert("vae.bin".into(), read(&a.vae)?);
+        files.insert("denoiser.bin".into(), read(&a.out.join("denoiser.bin"))?);
+        files.insert("Mean.npy".into(), read(&a.dataset.join("Mean.npy"))?);
+        files.insert("Std.npy".into(), read(&a.dataset.join("Std.npy"))?);
+        let desc = format!("{} preset, denoiser {} steps on {}", a.preset, a.steps, a.dataset.display());
+        salad::pipeline::bundle::write_bundle(dir, files, &desc, salad::pipeline::Limits::default())?;
+        println!("wrote the model bundle to {}", dir.display());
+    }
+    Ok(())
+}

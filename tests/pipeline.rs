@@ -1,0 +1,155 @@
+//! Generation and editing end to end on small random models with the real
+//! text encoder (`scripts/text-encoder/setup.sh` puts it in build/text-encoder).
+
+use burn::tensor::Device;
+use salad::denoiser::DenoiserConfig;
+use salad::diffusion::NoiseSchedule;
+use salad::motion::normalize::Normalizer;
+use salad::pipeline::bundle::{write_bundle, BUNDLE_FILES};
+use salad::pipeline::{Edit, EditRequest, GenerateRequest, Limits, Salad, SaladError};
+use salad::text::TextEncoder;
+use salad::vae::{Vae, VaeConfig};
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn small_config() -> DenoiserConfig {
+    DenoiserConfig { dim: 32, heads: 4, ff_dim: 64, layers: 3, ..DenoiserConfig::paper() }
+}
+
+fn model() -> &'static Salad {
+    static M: OnceLock<Salad> = OnceLock::new();
+    M.get_or_init(|| {
+        let device = Device::flex();
+        device.seed(7);
+        let text = TextEncoder::from_dir(&root().join("build/text-encoder"), &device)
+            .expect("text encoder missing: run scripts/text-encoder/setup.sh");
+        let vae = Vae::new(&VaeConfig::web(), &device).unwrap();
+        let denoiser = small_config().init(&device).unwrap();
+        let normalizer = Normalizer::new(vec![0.0; 263], vec![1.0; 263]).unwrap();
+        Salad { vae, denoiser, text, normalizer, schedule: NoiseSchedule::salad(), limits: Limits::default() }
+    })
+}
+
+fn req(prompt: &str) -> GenerateRequest {
+    GenerateRequest { prompt: prompt.into(), frames: 40, steps: 4, guidance: 7.5, seed: 11 }
+}
+
+fn none() -> impl FnMut(usize, usize) -> bool {
+    |_, _| true
+}
+
+#[test]
+fn same_seed_same_motion_and_shapes() {
+    let m = model();
+    let a = m.generate(&req("a person walks forward"), &mut none()).unwrap();
+    let b = m.generate(&req("a person walks forward"), &mut none()).unwrap();
+    assert_eq!(a, b);
+    assert_eq!(a.frames, 40);
+    assert_eq!(a.joints.len(), 40 * 22 * 3);
+    assert_eq!(a.features.len(), 40 * 263);
+    assert_eq!(a.attention.words, vec!["a", "person", "walks", "forward"]);
+    assert_eq!(a.attention.data.len(), 7 * 10 * 4);
+    let c = m.generate(&GenerateRequest { seed: 12, ..req("a person walks forward") }, &mut none()).unwrap();
+    assert_ne!(a.joints, c.joints, "another seed gives another motion");
+}
+
+#[test]
+fn bad_arguments_are_errors() {
+    let m = model();
+    let bad = |r: GenerateRequest| m.generate(&r, &mut none()).unwrap_err().to_string();
+    assert!(bad(GenerateRequest { frames: 42, ..req("walk") }).contains("multiple of 4"));
+    assert!(bad(GenerateRequest { frames: 400, ..req("walk") }).contains("between"));
+    assert!(bad(GenerateRequest { steps: 0, ..req("walk") }).contains("steps"));
+    assert!(bad(GenerateRequest { guidance: f64::NAN, ..req("walk") }).contains("guidance"));
+    assert!(bad(req("")).contains("empty"));
+    assert!(bad(req(&"walk ".repeat(100))).contains("tokens"));
+    let e = EditRequest { source: req("a person walks"), edit: Edit::Reweight { word: "jumps".into(), scale: 2.0 }, self_attn_fraction: 0.2 };
+    assert!(m.edit(&e, &mut none()).unwrap_err().to_string().contains("not in the prompt"));
+    let e = EditRequest { edit: Edit::Reweight { word: "walks".into(), scale: 5.0 }, ..e };
+    assert!(m.edit(&e, &mut none()).unwrap_err().to_string().contains("between -3 and 3"));
+    let e = EditRequest { edit: Edit::WordSwap { target: "a person walks slowly".into(), source_fraction: 0.2 }, ..e };
+    assert!(m.edit(&e, &mut none()).unwrap_err().to_string().contains("same number of words"));
+    let e = EditRequest { edit: Edit::Mirror { mode: "sideways".into() }, ..e };
+    assert!(m.edit(&e, &mut none()).is_err());
+    // Still usable after errors.
+    assert!(m.generate(&req("a person walks"), &mut none()).is_ok());
+}
+
+#[test]
+fn cancelling_stops_the_generation() {
+    let m = model();
+    let mut calls = 0;
+    let r = m.generate(&req("a person walks"), &mut |i: usize, _: usize| {
+        calls += 1;
+        i < 2
+    });
+    assert_eq!(r.unwrap_err(), SaladError::Cancelled);
+    assert_eq!(calls, 2);
+}
+
+/// Editing with the edited prompt equal to the source reproduces the source,
+/// and the source branch of an edit is plain generation of the source.
+#[test]
+fn edits_reduce_to_generation() {
+    let m = model();
+    let plain = m.generate(&req("a person waves the right hand"), &mut none()).unwrap();
+    let close = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+    for edit in [
+        Edit::WordSwap { target: "a person waves the right hand".into(), source_fraction: 0.2 },
+        Edit::Reweight { word: "right".into(), scale: 1.0 },
+        Edit::Refine { target: "a person waves the right hand".into() },
+    ] {
+        let (src, out) = m.edit(&EditRequest { source: req("a person waves the right hand"), edit: edit.clone(), self_attn_fraction: 0.2 }, &mut none()).unwrap();
+        assert!(close(&src.joints, &out.joints) < 1e-5, "{edit:?}: edit of an identical prompt changed the motion");
+        assert!(close(&src.joints, &plain.joints) < 1e-3, "{edit:?}: the source branch differs from plain generation");
+    }
+    // Word swap that never uses the source maps (τ = T) and injects no
+    // self-attention is plain generation of the target prompt.
+    let target = "a person waves the left hand";
+    let (_, swapped) = m
+        .edit(&EditRequest { source: req("a person waves the right hand"), edit: Edit::WordSwap { target: target.into(), source_fraction: 0.0 }, self_attn_fraction: 0.0 }, &mut none())
+        .unwrap();
+    let direct = m.generate(&req(target), &mut none()).unwrap();
+    assert!(close(&swapped.joints, &direct.joints) < 1e-3);
+    // A real edit changes the motion.
+    let (src, mirrored) = m.edit(&EditRequest { source: req("a person waves the right hand"), edit: Edit::Mirror { mode: "all".into() }, self_attn_fraction: 0.2 }, &mut none()).unwrap();
+    assert!(close(&src.joints, &mirrored.joints) > 1e-4);
+}
+
+#[test]
+fn bundles_round_trip_and_refuse_damaged_files() {
+    let m = model();
+    let dir = std::env::temp_dir().join(format!("salad-bundle-{}", std::process::id()));
+    let mut files = std::collections::BTreeMap::new();
+    let te = root().join("build/text-encoder/served");
+    if !te.join("text-encoder.json").exists() {
+        salad::text::weights::convert_weights(&root().join("build/text-encoder"), &te).unwrap();
+    }
+    for n in ["text-encoder.json", "text-encoder.f16.safetensors", "tokenizer.json"] {
+        files.insert(n.to_string(), std::fs::read(te.join(n)).unwrap());
+    }
+    files.insert("vae.bin".into(), m.vae.to_bytes().unwrap());
+    files.insert("denoiser.bin".into(), m.denoiser.to_bytes(&small_config()).unwrap());
+    files.insert("Mean.npy".into(), salad::data::npy::to_bytes(&[263], &[0.0; 263]));
+    files.insert("Std.npy".into(), salad::data::npy::to_bytes(&[263], &[1.0; 263]));
+    write_bundle(&dir, files, "test", Limits::default()).unwrap();
+    let device = Device::flex();
+    let loaded = Salad::load_dir(&dir, &device).unwrap();
+    let a = loaded.generate(&req("a person jumps"), &mut none()).unwrap();
+    assert_eq!(a.frames, 40);
+    for name in BUNDLE_FILES {
+        let p = dir.join(name);
+        let good = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &good[..good.len() - 1]).unwrap();
+        let e = Salad::load_dir(&dir, &device).err().expect("a truncated file must be refused").to_string();
+        assert!(e.contains(name), "{name}: {e}");
+        std::fs::write(&p, &good).unwrap();
+    }
+    std::fs::remove_file(dir.join("vae.bin")).unwrap();
+    assert!(Salad::load_dir(&dir, &device).err().unwrap().to_string().contains("vae.bin"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
