@@ -1,0 +1,104 @@
+//! The dataset builder and loader on a few real takes plus broken inputs.
+
+use salad::data::builder::build;
+use salad::data::loader::load_split;
+use salad::data::sources::{all_clips, ClipLabel, SourceClip};
+use std::path::{Path, PathBuf};
+
+fn shared() -> PathBuf {
+    std::env::var("SALAD_SHARED_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("salad-dataset-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn some_takes() -> Vec<SourceClip> {
+    let all = all_clips(&shared()).unwrap();
+    let pick = ["dataset-2_walk_normal_00", "dataset-2_wave-left-hand_normal_00", "dataset-1_bow_", "cmu_07_0"];
+    all.into_iter().filter(|c| pick.iter().any(|p| c.take.contains(p))).take(40).collect()
+}
+
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = vec![];
+    for sub in ["", "new_joints", "new_joint_vecs", "texts"] {
+        let d = dir.join(sub);
+        let mut names: Vec<_> = std::fs::read_dir(&d).unwrap().filter_map(|e| e.ok()).filter(|e| e.path().is_file()).map(|e| e.path()).collect();
+        names.sort();
+        for p in names {
+            out.push((p.strip_prefix(dir).unwrap().display().to_string(), std::fs::read(&p).unwrap()));
+        }
+    }
+    out
+}
+
+#[test]
+fn builds_deterministically_and_reports_bad_takes() {
+    let mut takes = some_takes();
+    assert!(takes.len() >= 20);
+    // A malformed BVH, an unknown skeleton, a clip that is too short, a missing file.
+    let junk = tmp("junk");
+    std::fs::write(junk.join("bad.bvh"), "HIERARCHY\nROOT x\n{ nonsense").unwrap();
+    std::fs::write(junk.join("alien.bvh"), "HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n End Site\n {\n  OFFSET 0 1 0\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.1\n0 0 0\n0 0 0\n").unwrap();
+    let label = ClipLabel::Cmu { description: "walk".into(), sentences: vec![] };
+    for (take, file) in [("bad", "bad.bvh"), ("alien", "alien.bvh"), ("missing", "missing.bvh")] {
+        takes.push(SourceClip { take: take.into(), path: junk.join(file), fps: None, label: label.clone(), trim_end: 0.0 });
+    }
+    let mut short = takes[0].clone();
+    short.take = "short".into();
+    short.trim_end = 1e9;
+    takes.push(short);
+
+    let (a, b) = (tmp("a"), tmp("b"));
+    let sa = build(&takes, &a, |_, _, _| {}).unwrap();
+    let sb = build(&takes, &b, |_, _, _| {}).unwrap();
+    println!("{sa}");
+    assert_eq!(sa.errors.len(), 4, "{:?}", sa.errors);
+    for needle in ["bad.bvh", "alien.bvh", "missing.bvh", "shorter than the minimum"] {
+        assert!(sa.errors.iter().any(|e| e.contains(needle)), "no error mentions {needle}: {:?}", sa.errors);
+    }
+    assert!(sa.errors.iter().any(|e| e.contains("unknown skeleton")));
+    assert_eq!(files(&a), files(&b), "same input, same files");
+    assert_eq!(sb.clips, sa.clips);
+    assert_eq!(sa.clips % 2, 0, "every clip has its mirror");
+
+    // Splits: a take, its windows and mirrors stay together.
+    let take_of = |l: &str| {
+        let l = l.strip_prefix('M').unwrap_or(l);
+        match l.rsplit_once("_w") {
+            Some((t, k)) if k.chars().all(|c| c.is_ascii_digit()) => t.to_string(),
+            _ => l.to_string(),
+        }
+    };
+    let names = |s: &str| std::fs::read_to_string(a.join(format!("{s}.txt"))).unwrap().lines().map(take_of).collect::<std::collections::BTreeSet<_>>();
+    let (train, val, test) = (names("train"), names("val"), names("test"));
+    assert!(train.is_disjoint(&test) && train.is_disjoint(&val) && val.is_disjoint(&test));
+
+    // The loader reads it back; captions of mirrors swap left and right.
+    let d = load_split(&a, "all", 1).unwrap();
+    assert_eq!(d.clips.len(), sa.clips);
+    let wave = d.clips.iter().find(|c| c.name.starts_with("bn2_wave-left-hand")).unwrap();
+    let mirrored = d.clips.iter().find(|c| c.name == format!("M{}", wave.name)).unwrap();
+    assert!(wave.captions.iter().all(|c| c.caption.contains("left")));
+    assert!(mirrored.captions.iter().all(|c| c.caption.contains("right") && !c.caption.contains("left")));
+
+    // Damaged files are errors that name the file.
+    let victim = a.join("new_joint_vecs").join(format!("{}.npy", wave.name));
+    let mut bytes = std::fs::read(&victim).unwrap();
+    let n = bytes.len();
+    bytes[n - 4..].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(&victim, &bytes).unwrap();
+    let e = load_split(&a, "all", 1).unwrap_err();
+    assert!(e.contains(&wave.name) && e.contains("NaN"), "{e}");
+    std::fs::remove_file(&victim).unwrap();
+    let e = load_split(&a, "all", 1).unwrap_err();
+    assert!(e.contains(&wave.name), "{e}");
+    for d in [a, b, junk] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
