@@ -11,12 +11,13 @@ pub mod diffusion;
 pub mod editing;
 pub mod motion;
 pub mod pipeline;
-#[cfg(feature = "cli")]
 pub mod render;
 pub mod skeleton;
 pub mod store;
 pub mod text;
 pub mod vae;
+#[cfg(target_arch = "wasm32")]
+pub mod wasm;
 
 pub use motion::{Features, Pose};
 pub use skeleton::{Skeleton, HUMANML3D};

@@ -1,0 +1,128 @@
+//! Motions as JavaScript objects, and their exports.
+//!
+//! ```text
+//! { fps: 20, frames, joints: Float32Array(frames·22·3), features: Float32Array(frames·263),
+//!   attention: { words: string[], parts: string[], frames, data: Float32Array(parts·frames·words) } }
+//! ```
+
+use super::js_error;
+use crate::pipeline::{AttentionMap, Motion};
+use js_sys::{Array, Float32Array, Object, Reflect, Uint8Array};
+use wasm_bindgen::prelude::*;
+
+fn set(o: &Object, k: &str, v: &JsValue) {
+    let _ = Reflect::set(o, &JsValue::from_str(k), v);
+}
+
+fn strings(v: &[String]) -> Array {
+    v.iter().map(|s| JsValue::from_str(s)).collect()
+}
+
+pub fn motion_to_js(m: &Motion) -> JsValue {
+    let o = Object::new();
+    set(&o, "fps", &JsValue::from(m.fps));
+    set(&o, "frames", &JsValue::from(m.frames as u32));
+    set(&o, "joints", &Float32Array::from(m.joints.as_slice()).into());
+    set(&o, "features", &Float32Array::from(m.features.as_slice()).into());
+    let a = Object::new();
+    set(&a, "words", &strings(&m.attention.words).into());
+    set(&a, "parts", &strings(&m.attention.parts).into());
+    set(&a, "frames", &JsValue::from(m.attention.frames as u32));
+    set(&a, "data", &Float32Array::from(m.attention.data.as_slice()).into());
+    set(&o, "attention", &a.into());
+    o.into()
+}
+
+fn field(o: &JsValue, k: &str) -> Result<JsValue, JsValue> {
+    if !o.is_object() {
+        return Err(js_error("expected a motion object (what generate() returns)"));
+    }
+    let v = Reflect::get(o, &JsValue::from_str(k)).unwrap_or(JsValue::UNDEFINED);
+    if v.is_undefined() || v.is_null() {
+        return Err(js_error(format!("the motion has no field \"{k}\"")));
+    }
+    Ok(v)
+}
+
+fn number(o: &JsValue, k: &str) -> Result<f64, JsValue> {
+    field(o, k)?.as_f64().filter(|v| v.is_finite()).ok_or_else(|| js_error(format!("the motion's \"{k}\" is not a number")))
+}
+
+fn floats(o: &JsValue, k: &str) -> Result<Vec<f32>, JsValue> {
+    let v = field(o, k)?;
+    if let Some(a) = v.dyn_ref::<Float32Array>() {
+        return Ok(a.to_vec());
+    }
+    if let Some(a) = v.dyn_ref::<Array>() {
+        return a.iter().map(|x| x.as_f64().map(|f| f as f32).ok_or_else(|| js_error(format!("the motion's \"{k}\" holds a non-number")))).collect();
+    }
+    Err(js_error(format!("the motion's \"{k}\" is not a Float32Array")))
+}
+
+fn string_list(o: &JsValue, k: &str) -> Result<Vec<String>, JsValue> {
+    let v = field(o, k)?;
+    let a = v.dyn_ref::<Array>().ok_or_else(|| js_error(format!("\"{k}\" is not an array of strings")))?;
+    a.iter().map(|x| x.as_string().ok_or_else(|| js_error(format!("\"{k}\" holds a non-string")))).collect()
+}
+
+/// A JS motion object back to a [`Motion`], checked.
+pub fn motion_from_js(o: &JsValue) -> Result<Motion, JsValue> {
+    let frames = number(o, "frames")?;
+    if frames < 1.0 || frames.fract() != 0.0 {
+        return Err(js_error("the motion's \"frames\" must be a positive whole number"));
+    }
+    let frames = frames as usize;
+    let fps = number(o, "fps")?;
+    if fps <= 0.0 {
+        return Err(js_error("the motion's \"fps\" must be positive"));
+    }
+    let joints = floats(o, "joints")?;
+    if joints.len() != frames * 66 {
+        return Err(js_error(format!("the motion has {} joint values, expected frames × 22 × 3 = {}", joints.len(), frames * 66)));
+    }
+    let features = match field(o, "features") {
+        Ok(_) => floats(o, "features")?,
+        Err(_) => Vec::new(),
+    };
+    let attention = match field(o, "attention") {
+        Ok(a) => AttentionMap {
+            words: string_list(&a, "words")?,
+            parts: string_list(&a, "parts")?,
+            frames: number(&a, "frames")? as usize,
+            data: floats(&a, "data")?,
+        },
+        Err(_) => AttentionMap { words: vec![], parts: vec![], frames: 0, data: vec![] },
+    };
+    Ok(Motion { fps, frames, joints, features, attention })
+}
+
+/// The motion as BVH text (HumanML3D's 22-joint skeleton).
+#[wasm_bindgen(js_name = toBvh)]
+pub fn to_bvh(#[wasm_bindgen(unchecked_param_type = "Motion")] motion: &JsValue) -> Result<String, JsValue> {
+    let m = motion_from_js(motion)?;
+    crate::bvh::write_bvh(&crate::HUMANML3D, &m.poses(), m.fps).map_err(js_error)
+}
+
+/// The motion as JSON: fps, frames, joints (frames × 22 × [x, y, z]) and the attention maps.
+#[wasm_bindgen(js_name = toJson)]
+pub fn to_json(#[wasm_bindgen(unchecked_param_type = "Motion")] motion: &JsValue) -> Result<String, JsValue> {
+    Ok(crate::pipeline::motion_json(&motion_from_js(motion)?))
+}
+
+/// The motion as `.npy` bytes: `"features"` (frames × 263, HumanML3D's
+/// new_joint_vecs; the default) or `"joints"` (frames × 22 × 3).
+#[wasm_bindgen(js_name = toNpy)]
+pub fn to_npy(#[wasm_bindgen(unchecked_param_type = "Motion")] motion: &JsValue, what: Option<String>) -> Result<Uint8Array, JsValue> {
+    let m = motion_from_js(motion)?;
+    let bytes = match what.as_deref().unwrap_or("features") {
+        "features" => {
+            if m.features.is_empty() || m.features.len() % m.frames != 0 {
+                return Err(js_error("the motion has no features to export"));
+            }
+            crate::data::npy::to_bytes(&[m.frames, m.features.len() / m.frames], &m.features)
+        }
+        "joints" => crate::data::npy::to_bytes(&[m.frames, 22, 3], &m.joints),
+        other => return Err(js_error(format!("toNpy exports \"features\" or \"joints\", not \"{other}\""))),
+    };
+    Ok(Uint8Array::from(bytes.as_slice()))
+}

@@ -1,0 +1,237 @@
+//! Browser tests of the wasm API (run in headless Chromium by tests/run.sh):
+//!
+//! ```text
+//! python3 tests/browser/serve.py 8089 . &       # the bundle and the native fixture, with CORS
+//! cargo test -p salad --test browser_reference  # target/browser-fixture/reference.json
+//! WASM_BINDGEN_USE_BROWSER=1 WASM_BINDGEN_TEST_WEBDRIVER_JSON=tests/browser/webdriver.json \
+//!   wasm-pack test --headless --chrome --mode no-install crate -- --no-default-features --test browser
+//! ```
+//!
+//! `SALAD_EXPECT_WEBGPU=1` at build time makes the WebGPU parity test fail
+//! (instead of skip) when the browser gives no adapter.
+
+#![cfg(target_arch = "wasm32")]
+
+use js_sys::{Array, Float32Array, Function, Object, Reflect, Uint8Array, JSON};
+use salad::wasm::generator::Generator;
+use salad::wasm::motion_js::{to_bvh, to_json, to_npy};
+use wasm_bindgen::prelude::*;
+use wasm_bindgen::JsCast;
+use wasm_bindgen_futures::JsFuture;
+use wasm_bindgen_test::*;
+
+wasm_bindgen_test_configure!(run_in_browser);
+
+const BASE: &str = match option_env!("SALAD_TEST_SERVER") {
+    Some(s) => s,
+    None => "http://127.0.0.1:8089/",
+};
+
+fn js(s: &str) -> JsValue {
+    JSON::parse(s).unwrap()
+}
+
+fn get(o: &JsValue, k: &str) -> JsValue {
+    Reflect::get(o, &JsValue::from_str(k)).unwrap()
+}
+
+fn floats(o: &JsValue, k: &str) -> Vec<f32> {
+    let v = get(o, k);
+    if let Some(a) = v.dyn_ref::<Float32Array>() {
+        a.to_vec()
+    } else {
+        v.dyn_into::<Array>().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect()
+    }
+}
+
+async fn fetch_json(url: &str) -> JsValue {
+    let f: Function = js_sys::global().unchecked_into::<Object>().pipe(|g| Reflect::get(&g, &"fetch".into()).unwrap().unchecked_into());
+    let r = JsFuture::from(js_sys::Promise::from(f.call1(&JsValue::NULL, &url.into()).unwrap())).await.unwrap();
+    assert!(get(&r, "ok").as_bool().unwrap(), "could not fetch {url}: start tests/browser/serve.py");
+    let text: Function = get(&r, "text").unchecked_into();
+    let t = JsFuture::from(js_sys::Promise::from(text.call0(&r).unwrap())).await.unwrap();
+    JSON::parse(&t.as_string().unwrap()).unwrap()
+}
+
+trait Pipe: Sized {
+    fn pipe<R>(self, f: impl FnOnce(Self) -> R) -> R {
+        f(self)
+    }
+}
+impl<T> Pipe for T {}
+
+async fn generator(backend: &str) -> Result<Generator, JsValue> {
+    Generator::from_url(format!("{BASE}build/model-random/"), js(&format!("{{\"backend\":\"{backend}\"}}"))).await
+}
+
+async fn run(p: js_sys::Promise) -> Result<JsValue, JsValue> {
+    JsFuture::from(p).await
+}
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len(), "lengths differ");
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+fn message(e: &JsValue) -> String {
+    e.dyn_ref::<js_sys::Error>().map(|e| String::from(e.message())).unwrap_or_else(|| format!("not an Error: {e:?}"))
+}
+
+/// The wasm engine against native `Salad::generate` / `Salad::edit` on one device kind.
+async fn parity(g: &Generator, tol: f32) {
+    let fx = fetch_json(&format!("{BASE}target/browser-fixture/reference.json")).await;
+    let req = get(&fx, "request");
+    let m = run(g.generate(req, JsValue::UNDEFINED)).await.expect("generate");
+    let want = get(&fx, "generate");
+    let dj = max_diff(&floats(&m, "joints"), &floats(&want, "joints"));
+    let df = max_diff(&floats(&m, "features"), &floats(&want, "features"));
+    let da = max_diff(&floats(&get(&m, "attention"), "data"), &floats(&get(&want, "attention"), "data"));
+    assert!(dj < tol && df < tol && da < tol, "generate differs from native: joints {dj}, features {df}, attention {da}");
+    let er = get(&fx, "edit");
+    // The native EditRequest flattens the source request; the wasm API takes the same shape.
+    let r = run(g.edit(er, JsValue::UNDEFINED)).await.expect("edit");
+    let ds = max_diff(&floats(&get(&r, "source"), "joints"), &floats(&get(&fx, "edit_source"), "joints"));
+    let de = max_diff(&floats(&get(&r, "edited"), "joints"), &floats(&get(&fx, "edit_edited"), "joints"));
+    assert!(ds < tol && de < tol, "edit differs from native: source {ds}, edited {de}");
+}
+
+#[wasm_bindgen_test]
+async fn cpu_parity_with_native() {
+    let g = generator("cpu").await.expect("model loads");
+    assert_eq!(g.backend(), "cpu");
+    parity(&g, 1e-3).await;
+}
+
+#[wasm_bindgen_test]
+async fn webgpu_parity_with_native() {
+    match generator("webgpu").await {
+        Ok(g) => {
+            assert_eq!(g.backend(), "webgpu");
+            parity(&g, 2e-3).await;
+        }
+        Err(e) => {
+            let m = message(&e);
+            assert!(option_env!("SALAD_EXPECT_WEBGPU").is_none(), "WebGPU was expected: {m}");
+            assert!(m.contains("WebGPU"), "{m}");
+            wasm_bindgen_test::console_log!("webgpu parity skipped: {m}");
+        }
+    }
+}
+
+#[wasm_bindgen_test]
+async fn full_small_generation_and_exports() {
+    let g = generator("cpu").await.unwrap();
+    assert!(!g.backend_reason().is_empty());
+    let calls = std::rc::Rc::new(std::cell::Cell::new(0u32));
+    let c = calls.clone();
+    let cb = Closure::<dyn FnMut(u32, u32) -> bool>::new(move |done: u32, total: u32| {
+        assert_eq!(total, 6);
+        c.set(done);
+        true
+    });
+    let m = run(g.generate(js(r#"{"prompt":"a person jumps","frames":48,"steps":6,"guidance":5,"seed":3}"#), cb.as_ref().clone())).await.unwrap();
+    assert_eq!(calls.get(), 6);
+    assert_eq!(get(&m, "frames").as_f64(), Some(48.0));
+    assert_eq!(get(&m, "fps").as_f64(), Some(20.0));
+    assert_eq!(floats(&m, "joints").len(), 48 * 66);
+    assert_eq!(floats(&m, "features").len(), 48 * 263);
+    let a = get(&m, "attention");
+    let words: Vec<String> = get(&a, "words").dyn_into::<Array>().unwrap().iter().map(|w| w.as_string().unwrap()).collect();
+    assert_eq!(words, ["a", "person", "jumps"]);
+    assert_eq!(floats(&a, "data").len(), 7 * 12 * 3);
+    assert!(floats(&m, "joints").iter().all(|v| v.is_finite()));
+    let bvh = to_bvh(&m).unwrap();
+    assert!(bvh.starts_with("HIERARCHY"), "{}", &bvh[..40.min(bvh.len())]);
+    assert!(bvh.contains("Frames: 48"));
+    let j = JSON::parse(&to_json(&m).unwrap()).unwrap();
+    assert_eq!(get(&j, "frames").as_f64(), Some(48.0));
+    let npy: Uint8Array = to_npy(&m, None).unwrap();
+    assert_eq!(&npy.to_vec()[..6], b"\x93NUMPY");
+    let npy2 = to_npy(&m, Some("joints".into())).unwrap();
+    assert!(npy2.length() > 48 * 66 * 4);
+    // The same seed gives the same motion.
+    let m2 = run(g.generate(js(r#"{"prompt":"a person jumps","frames":48,"steps":6,"guidance":5,"seed":3}"#), JsValue::UNDEFINED)).await.unwrap();
+    assert_eq!(max_diff(&floats(&m, "joints"), &floats(&m2, "joints")), 0.0);
+}
+
+#[wasm_bindgen_test]
+async fn bad_arguments_are_errors_and_the_generator_survives() {
+    let g = generator("cpu").await.unwrap();
+    let gen_cases = [
+        (JsValue::from(3), "takes one object"),
+        (js(r#"{"frames":40}"#), "prompt"),
+        (js(r#"{"prompt":"a person walks"}"#), "frames"),
+        (js(r#"{"prompt":"a person walks","frames":41}"#), "multiple of 4"),
+        (js(r#"{"prompt":"a person walks","frames":400}"#), "between"),
+        (js(r#"{"prompt":"a person walks","frames":-4}"#), "frames"),
+        (js(r#"{"prompt":"a person walks","frames":40,"steps":0}"#), "steps"),
+        (js(r#"{"prompt":"a person walks","frames":40,"guidance":-1}"#), "guidance"),
+        (js(r#"{"prompt":"a person walks","frames":40,"guidance":"high"}"#), "guidance"),
+        (js(r#"{"prompt":"a person walks","frames":40,"sed":1}"#), "sed"),
+        (js(r#"{"prompt":"","frames":40}"#), ""),
+        (js(&format!(r#"{{"prompt":"{}","frames":40}}"#, "walk ".repeat(100))), ""),
+    ];
+    for (req, want) in gen_cases {
+        let shown = format!("{:?}", JSON::stringify(&req).ok());
+        let e = run(g.generate(req, JsValue::UNDEFINED)).await.expect_err(&format!("{shown} should fail"));
+        let m = message(&e);
+        assert!(!m.is_empty() && m.contains(want), "{shown}: {m}");
+    }
+    let nan = js(r#"{"prompt":"a person walks","frames":40}"#);
+    Reflect::set(&nan, &"guidance".into(), &JsValue::from(f64::NAN)).unwrap();
+    assert!(message(&run(g.generate(nan, JsValue::UNDEFINED)).await.unwrap_err()).contains("guidance"));
+    let e = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), JsValue::from(5))).await.unwrap_err();
+    assert!(message(&e).contains("callback"));
+    let edit_cases = [
+        (r#"{"kind":"teleport"}"#, "teleport"),
+        (r#"{"kind":"word_swap","target":"a person runs fast forward","source_fraction":0.5}"#, "same number of words"),
+        (r#"{"kind":"word_swap","target":"a person runs","source_fraction":2}"#, "fraction"),
+        (r#"{"kind":"reweight","word":"dance","scale":1}"#, "not in the prompt"),
+        (r#"{"kind":"reweight","word":"walks","scale":5}"#, "between -3 and 3"),
+        (r#"{"kind":"mirror","mode":"sideways"}"#, "sideways"),
+        (r#"{"kind":"refine"}"#, "target"),
+    ];
+    for (edit, want) in edit_cases {
+        let req = js(&format!(r#"{{"prompt":"a person walks","frames":40,"steps":2,"edit":{edit}}}"#));
+        let e = run(g.edit(req, JsValue::UNDEFINED)).await.expect_err(edit);
+        let m = message(&e);
+        assert!(m.contains(want), "{edit}: {m}");
+    }
+    assert!(message(&run(g.edit(js(r#"{"prompt":"a person walks","frames":40}"#), JsValue::UNDEFINED)).await.unwrap_err()).contains("edit"));
+    // Cancel through the callback, then through cancel().
+    let stop = Closure::<dyn FnMut(u32, u32) -> bool>::new(|done: u32, _t: u32| done < 2);
+    let e = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":5}"#), stop.as_ref().clone())).await.unwrap_err();
+    assert_eq!(get(&e, "name").as_string().as_deref(), Some("AbortError"));
+    let p = g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":5}"#), JsValue::UNDEFINED);
+    // A second run while one is going is refused.
+    let busy = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":1}"#), JsValue::UNDEFINED)).await.unwrap_err();
+    assert!(message(&busy).contains("already running"), "{}", message(&busy));
+    g.cancel();
+    let e = run(p).await.unwrap_err();
+    assert_eq!(get(&e, "name").as_string().as_deref(), Some("AbortError"), "{}", message(&e));
+    // Exports refuse what is not a motion.
+    assert!(message(&to_bvh(&js("{}")).unwrap_err()).contains("frames"));
+    assert!(message(&to_bvh(&JsValue::from(1)).unwrap_err()).contains("motion"));
+    assert!(message(&to_bvh(&js(r#"{"frames":2,"fps":20,"joints":[1,2,3]}"#)).unwrap_err()).contains("joint values"));
+    // Still usable.
+    let m = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), JsValue::UNDEFINED)).await.unwrap();
+    assert_eq!(get(&m, "frames").as_f64(), Some(40.0));
+}
+
+#[wasm_bindgen_test]
+async fn bad_bundles_and_options_are_errors() {
+    let e = Generator::from_url(format!("{BASE}build/model-random/"), js(r#"{"backend":"tpu"}"#)).await.err().unwrap();
+    assert!(message(&e).contains("backend"), "{}", message(&e));
+    let e = Generator::from_url(format!("{BASE}no/such/model/"), JsValue::UNDEFINED).await.err().unwrap();
+    assert!(message(&e).contains("404") || message(&e).contains("download"), "{}", message(&e));
+    let e = Generator::from_files(JsValue::from(1), JsValue::UNDEFINED).await.err().unwrap();
+    assert!(message(&e).contains("Map"), "{}", message(&e));
+    let e = Generator::from_files(js("{}"), js(r#"{"backend":"cpu"}"#)).await.err().unwrap();
+    assert!(message(&e).contains("missing"), "{}", message(&e));
+    let e = Generator::from_files(js(r#"{"model.json":"x"}"#), js(r#"{"backend":"cpu"}"#)).await.err().unwrap();
+    assert!(message(&e).contains("Uint8Array"), "{}", message(&e));
+    let files = Object::new();
+    Reflect::set(&files, &"model.json".into(), &Uint8Array::from(&b"{\"format\":1}"[..])).unwrap();
+    let e = Generator::from_files(files.into(), js(r#"{"backend":"cpu"}"#)).await.err().unwrap();
+    assert!(message(&e).contains("manifest"), "{}", message(&e));
+}

@@ -1,0 +1,39 @@
+// Node smoke test of the npm package (target/npm, wasm-pack's bundler target):
+//   bash scripts/build-web.sh && node --experimental-wasm-modules --test tests/npm/
+// Loads build/model-random from disk and generates a short motion on the CPU backend.
+import { test } from "node:test";
+import assert from "node:assert/strict";
+import { readFileSync } from "node:fs";
+import { fileURLToPath } from "node:url";
+import { join, dirname } from "node:path";
+
+const root = join(dirname(fileURLToPath(import.meta.url)), "..", "..");
+const pkg = process.env.SALAD_NPM_PKG || join(root, "target", "npm");
+const model = process.env.SALAD_MODEL || join(root, "build", "model-random");
+const { Generator, toBvh, toJson, toNpy } = await import(join(pkg, "salad.js"));
+
+const files = new Map();
+for (const n of ["model.json", "vae.bin", "denoiser.bin", "Mean.npy", "Std.npy", "text-encoder.json", "text-encoder.f16.safetensors", "tokenizer.json"]) {
+  files.set(n, new Uint8Array(readFileSync(join(model, n))));
+}
+
+test("generates a short motion on the CPU and exports it", async () => {
+  const g = await Generator.fromFiles(files, { backend: "cpu" });
+  assert.equal(g.backend, "cpu");
+  let steps = 0;
+  const m = await g.generate({ prompt: "a person walks forward", frames: 40, steps: 3, seed: 1 }, (done, total) => { steps = done; assert.equal(total, 3); });
+  assert.equal(steps, 3);
+  assert.equal(m.frames, 40);
+  assert.equal(m.fps, 20);
+  assert.ok(m.joints instanceof Float32Array);
+  assert.equal(m.joints.length, 40 * 22 * 3);
+  assert.equal(m.features.length, 40 * 263);
+  assert.deepEqual(m.attention.words, ["a", "person", "walks", "forward"]);
+  assert.ok(toBvh(m).startsWith("HIERARCHY"));
+  assert.equal(JSON.parse(toJson(m)).frames, 40);
+  assert.deepEqual([...toNpy(m).slice(1, 6)], [..."NUMPY"].map((c) => c.charCodeAt(0)));
+  await assert.rejects(g.generate({ prompt: "a person walks", frames: 41 }), /multiple of 4/);
+  await assert.rejects(Generator.fromFiles(new Map(), { backend: "cpu" }), /missing/);
+  const again = await g.generate({ prompt: "a person walks forward", frames: 40, steps: 3, seed: 1 });
+  assert.deepEqual(again.joints, m.joints);
+});
