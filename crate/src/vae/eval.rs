@@ -72,13 +72,17 @@ pub fn decode_features(vae: &Vae, z: Tensor<4>, norm: &Normalizer) -> Result<Vec
         .collect())
 }
 
-/// Mean per-joint position error in millimetres between two clips of the same length.
+/// Mean per-joint position error in millimetres between two clips of the
+/// same length, each pose aligned by its pelvis first (the official
+/// `calculate_mpjpe`), so the drift of the integrated root path does not count.
 pub fn mpjpe_mm(a: &Features, b: &Features, joints: usize) -> (f64, usize) {
     let (pa, pb) = (recover_from_ric(a, joints), recover_from_ric(b, joints));
     let mut sum = 0.0;
     for (fa, fb) in pa.iter().zip(&pb) {
+        let (ra, rb) = (fa[0], fb[0]);
         for (ja, jb) in fa.iter().zip(fb) {
-            sum += ((ja[0] - jb[0]).powi(2) + (ja[1] - jb[1]).powi(2) + (ja[2] - jb[2]).powi(2)).sqrt();
+            let d: Vec<f64> = (0..3).map(|k| (ja[k] - ra[k]) - (jb[k] - rb[k])).collect();
+            sum += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
         }
     }
     let poses = pa.len().min(pb.len());
@@ -138,10 +142,10 @@ mod tests {
     }
 
     #[test]
-    fn mpjpe_of_a_clip_with_itself_is_zero_and_of_a_shift_is_the_shift() {
+    fn mpjpe_is_root_aligned() {
         let clip = crate::vae::train_tests::sine_clip(8, 0.0);
         assert_eq!(mpjpe_mm(&clip, &clip, 22).0, 0.0);
-        // Raising the root height and every ric height by 1 cm moves every joint by 1 cm.
+        // Raising the whole body by 1 cm (root height and every ric height) costs nothing...
         let mut up = clip.clone();
         for t in 0..up.frames() {
             up.data[t * 263 + 3] += 0.01;
@@ -149,8 +153,16 @@ mod tests {
                 up.data[t * 263 + 4 + 3 * j + 1] += 0.01;
             }
         }
-        let (e, poses) = mpjpe_mm(&clip, &up, 22);
+        assert!(mpjpe_mm(&clip, &up, 22).0 < 1e-3, "float rounding only");
+        // ...raising the 21 joints but not the pelvis moves 21 of 22 joints by 1 cm.
+        let mut limbs = clip.clone();
+        for t in 0..limbs.frames() {
+            for j in 0..21 {
+                limbs.data[t * 263 + 4 + 3 * j + 1] += 0.01;
+            }
+        }
+        let (e, poses) = mpjpe_mm(&clip, &limbs, 22);
         assert_eq!(poses, 8);
-        assert!((e - 10.0).abs() < 1e-3, "{e}");
+        assert!((e - 10.0 * 21.0 / 22.0).abs() < 1e-3, "{e}");
     }
 }

@@ -27,6 +27,8 @@ enum Command {
     InitModel(gen_cmd::InitArgs),
     /// Train the VAE on a dataset folder.
     TrainVae(train_cmd::VaeArgs),
+    /// Reconstruction MPJPE of a trained VAE on a split of a dataset folder.
+    EvalVae(train_cmd::EvalVaeArgs),
     /// Train the denoiser on a dataset folder with a trained VAE.
     TrainDenoiser(train_cmd::DenoiserArgs),
     /// Generate a motion from a text prompt.
@@ -44,6 +46,7 @@ fn main() -> ExitCode {
         Command::InitModel(a) => gen_cmd::init(a),
         Command::TrainVae(a) => train_cmd::vae(a),
         Command::TrainDenoiser(a) => train_cmd::denoiser(a),
+        Command::EvalVae(a) => train_cmd::eval_vae(a),
         Command::Generate(a) => gen_cmd::generate(a),
         Command::Edit(a) => gen_cmd::edit(a),
     };

@@ -181,3 +181,25 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
     }
     Ok(())
 }
+
+#[derive(Args)]
+pub struct EvalVaeArgs {
+    #[arg(long, default_value = "data/mocap")]
+    pub dataset: PathBuf,
+    #[arg(long, default_value = "runs/vae-web/vae_best.bin")]
+    pub vae: PathBuf,
+    /// train, val or test.
+    #[arg(long, default_value = "test")]
+    pub split: String,
+}
+
+/// Reconstruction MPJPE (root-aligned, mm) of a VAE on one split.
+pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
+    let device = burn::tensor::Device::flex();
+    let vae = salad::vae::Vae::load_weights(&a.vae, &device).map_err(|e| e.to_string())?;
+    let data = load_split(&a.dataset, &a.split, 4)?;
+    let clips: Vec<&salad::motion::Features> = data.clips.iter().map(|c| &c.features).collect();
+    let stats = salad::vae::validate(&vae, &clips, &data.normalizer, &salad::vae::LossWeights::default())?;
+    println!("{} split: {} clips, {} frames, reconstruction MPJPE {:.1} mm", a.split, stats.clips, stats.frames, stats.mpjpe_mm);
+    Ok(())
+}
