@@ -1,7 +1,7 @@
 //! Weights files: the architecture and the parameters in one blob, so a
 //! file alone rebuilds the VAE, natively and in the browser.
 //!
-//! Layout (little-endian): `b"SALADVAE"`, format version (u32), length of the
+//! Layout: [`crate::store`] with the tag `b"SALADVAE"`: format version (u32), length of the
 //! JSON [`VaeConfig`] (u32), that JSON, then burn's burnpack record of the
 //! parameters (`Module::into_record().into_bytes()`).
 
@@ -17,15 +17,8 @@ const VERSION: u32 = 1;
 impl Vae {
     /// The weights file as bytes (see the module docs for the layout).
     pub fn to_bytes(&self) -> Result<Vec<u8>, VaeError> {
-        let config = serde_json::to_vec(&self.config).map_err(|e| VaeError::Format(e.to_string()))?;
         let record = self.clone().into_record().into_bytes().map_err(|e| VaeError::Format(e.to_string()))?;
-        let mut out = Vec::with_capacity(16 + config.len() + record.len());
-        out.extend_from_slice(MAGIC);
-        out.extend_from_slice(&VERSION.to_le_bytes());
-        out.extend_from_slice(&(config.len() as u32).to_le_bytes());
-        out.extend_from_slice(&config);
-        out.extend_from_slice(&record);
-        Ok(out)
+        crate::store::pack(MAGIC, VERSION, &self.config, &record).map_err(VaeError::Format)
     }
 
     /// Rebuilds a VAE from [`Vae::to_bytes`]'s output, on `device`.
@@ -55,19 +48,7 @@ impl Vae {
 
 /// Splits a weights file into its config and its parameter record.
 fn split(bytes: &[u8]) -> Result<(VaeConfig, &[u8]), VaeError> {
-    let bad = |m: &str| VaeError::Format(m.to_string());
-    if bytes.len() < 16 || &bytes[..8] != MAGIC {
-        return Err(bad("not a SALAD VAE weights file (bad magic number)"));
-    }
-    let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
-    if version != VERSION {
-        return Err(VaeError::Format(format!("weights file version {version}, this build reads version {VERSION}")));
-    }
-    let len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
-    let json = bytes.get(16..16 + len).ok_or_else(|| bad("weights file is truncated (config)"))?;
-    let config: VaeConfig =
-        serde_json::from_slice(json).map_err(|e| VaeError::Format(format!("weights file config is corrupt: {e}")))?;
-    Ok((config, &bytes[16 + len..]))
+    crate::store::unpack(MAGIC, VERSION, bytes, "VAE").map_err(VaeError::Format)
 }
 
 #[cfg(test)]
