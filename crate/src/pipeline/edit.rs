@@ -47,7 +47,7 @@ fn find_word(tokens: &Tokens, word: &str) -> Result<usize, SaladError> {
 
 impl Salad {
     /// The cross-attention edit and the edited prompt's tokens.
-    fn plan(&self, src: &Tokens, edit: &Edit) -> Result<(CrossEdit, Tokens), SaladError> {
+    pub(crate) fn plan(&self, src: &Tokens, edit: &Edit) -> Result<(CrossEdit, Tokens), SaladError> {
         let tok = self.text.tokenizer();
         Ok(match edit {
             Edit::WordSwap { target, source_fraction } => {

@@ -7,9 +7,9 @@
 //! `Salad::generate` / `Salad::edit` on the same bundle.
 
 use crate::diffusion::Ddim;
-use crate::editing::{align_tokens, CrossEdit, EditController, HeatMap, MirrorMode};
+use crate::editing::{EditController, HeatMap};
 use crate::motion::{recover_from_ric, Features};
-use crate::pipeline::{initial_noise, AttentionMap, Edit, EditRequest, GenerateRequest, Motion, Salad, SaladError};
+use crate::pipeline::{initial_noise, AttentionMap, EditRequest, GenerateRequest, Motion, Salad, SaladError};
 use crate::skeleton::HUMANML3D_TOPOLOGY;
 use crate::text::Tokens;
 use burn::tensor::Tensor;
@@ -79,68 +79,6 @@ pub async fn generate(s: &Salad, r: &GenerateRequest, ticker: &mut impl Ticker) 
     finish(s, z, heat, &tokens).await
 }
 
-/// (The pipeline's `word_swap_columns`, private there.) For word swap: every target token's source tokens and weights. Words are
-/// matched by position; a word split into a different number of pieces
-/// shares its source word's attention evenly (Prompt-to-Prompt's mapper).
-pub fn word_swap_columns(src: &Tokens, tgt: &Tokens) -> Result<Vec<Vec<(usize, f32)>>, SaladError> {
-    if src.words.len() != tgt.words.len() {
-        return Err(SaladError::Argument(format!(
-            "word swap needs prompts with the same number of words ({} and {}); use refinement to add words",
-            src.words.len(),
-            tgt.words.len()
-        )));
-    }
-    Ok((0..tgt.len())
-        .map(|j| match tgt.word_ids[j] {
-            // [CLS] and [SEP] map to their counterparts.
-            None => vec![(if j == 0 { 0 } else { src.len() - 1 }, 1.0)],
-            Some(w) => {
-                let s = src.tokens_of_word(w as usize);
-                let n_t = tgt.tokens_of_word(w as usize).len();
-                if s.len() == n_t {
-                    let k = tgt.tokens_of_word(w as usize).iter().position(|&t| t == j).unwrap_or(0);
-                    vec![(s[k], 1.0)]
-                } else {
-                    s.iter().map(|&i| (i, 1.0 / n_t as f32)).collect()
-                }
-            }
-        })
-        .collect())
-}
-
-fn find_word(tokens: &Tokens, word: &str) -> Result<usize, SaladError> {
-    let want = word.trim().to_lowercase();
-    tokens.words.iter().position(|w| w.to_lowercase() == want).ok_or_else(|| {
-        SaladError::Argument(format!("the word {word:?} is not in the prompt; its words are: {}", tokens.words.join(", ")))
-    })
-}
-
-/// The cross-attention edit and the edited prompt's tokens (the pipeline's `plan`).
-fn plan(s: &Salad, src: &Tokens, edit: &Edit) -> Result<(CrossEdit, Tokens), SaladError> {
-    let tok = s.text.tokenizer();
-    Ok(match edit {
-        Edit::WordSwap { target, source_fraction } => {
-            if !(0.0..=1.0).contains(source_fraction) {
-                return Err(SaladError::Argument(format!("the swap fraction must be in [0, 1], got {source_fraction}")));
-            }
-            let tgt = tok.encode(target)?;
-            (CrossEdit::WordSwap { fraction: *source_fraction, columns: word_swap_columns(src, &tgt)? }, tgt)
-        }
-        Edit::Refine { target } => {
-            let tgt = tok.encode(target)?;
-            (CrossEdit::Refine { map: align_tokens(&src.ids, &tgt.ids) }, tgt)
-        }
-        Edit::Reweight { word, scale } => {
-            if !scale.is_finite() || scale.abs() > 3.0 {
-                return Err(SaladError::Argument(format!("the re-weighting scale must be between -3 and 3, got {scale}")));
-            }
-            let w = find_word(src, word)?;
-            (CrossEdit::Reweight { tokens: src.tokens_of_word(w), scale: *scale }, src.clone())
-        }
-        Edit::Mirror { mode } => (CrossEdit::Mirror { mode: MirrorMode::parse(mode).map_err(SaladError::Argument)? }, src.clone()),
-    })
-}
-
 /// `Salad::edit`, asynchronously: the source motion and its edit.
 pub async fn edit(s: &Salad, r: &EditRequest, ticker: &mut impl Ticker) -> Result<(Motion, Motion), SaladError> {
     let g = &r.source;
@@ -149,7 +87,7 @@ pub async fn edit(s: &Salad, r: &EditRequest, ticker: &mut impl Ticker) -> Resul
         return Err(SaladError::Argument(format!("the self-attention fraction must be in [0, 1], got {}", r.self_attn_fraction)));
     }
     let src = s.text.tokenizer().encode(&g.prompt)?;
-    let (cross, tgt) = plan(s, &src, &r.edit)?;
+    let (cross, tgt) = s.plan(&src, &r.edit)?;
     let t = g.frames / 4;
     let ddim = Ddim::new(s.schedule.clone(), g.steps).map_err(SaladError::Argument)?;
     let uncond = s.text.tokenizer().unconditional();
