@@ -1,5 +1,8 @@
 //! The dataset builder and loader on a few real takes plus broken inputs.
 
+// Native only: the browser suite is tests/browser/main.rs.
+#![cfg(not(target_arch = "wasm32"))]
+
 use salad::data::builder::build;
 use salad::data::loader::load_split;
 use salad::data::sources::{all_clips, ClipLabel, SourceClip};

@@ -2,6 +2,9 @@
 //! (`../shared/data/humanml3d-reference`): clip 012314's features and the
 //! joint positions the official code recovered from them.
 
+// Native only: the browser suite is tests/browser/main.rs.
+#![cfg(not(target_arch = "wasm32"))]
+
 use salad::data::npy;
 use salad::motion::features::{extract_features, Layout};
 use salad::motion::{recover_from_ric, Features};

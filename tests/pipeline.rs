@@ -1,6 +1,9 @@
 //! Generation and editing end to end on small random models with the real
 //! text encoder (`scripts/text-encoder/setup.sh` puts it in build/text-encoder).
 
+// Native only: the browser suite is tests/browser/main.rs.
+#![cfg(not(target_arch = "wasm32"))]
+
 use burn::tensor::Device;
 use salad::denoiser::DenoiserConfig;
 use salad::diffusion::NoiseSchedule;

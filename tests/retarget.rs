@@ -2,6 +2,9 @@
 //! bones of plausible length, an upright body, feet on the floor, and left
 //! on the left.
 
+// Native only: the browser suite is tests/browser/main.rs.
+#![cfg(not(target_arch = "wasm32"))]
+
 use salad::data::retarget::{detect_rig, resample};
 use salad::motion::features::{canonicalize, process_file, FEET_THRESHOLD};
 use salad::motion::quat::*;

@@ -1,11 +1,66 @@
 #!/usr/bin/env bash
-# The project's test command (see README): native unit and integration tests.
-# Set SALAD_SLOW=1 for the slow suites (long training, full evaluation).
+# The project's test command (see README): native unit and integration tests,
+# then the browser tests (wasm in headless Chromium on the CPU and WebGPU
+# backends), the npm package's Node smoke test and the page's end-to-end test.
+# SALAD_SKIP_BROWSER=1: native only. SALAD_PAGE_TESTS=1: also the npm package and
+# page tests. SALAD_BENCH=1 (with SALAD_PAGE_TESTS=1): also the browser benchmark.
+# SALAD_SLOW=1: also the slow suites (long training, full evaluation).
+# Every runner must report executed tests; one that runs none fails the script.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+count() { { grep -Eo "$2" "$1" || true; } | grep -Eo '[0-9]+' | awk '{s+=$1} END {print s+0}'; }
+need() { [ "$1" -ge "$2" ] || { echo "$3: $1 passed, expected at least $2" >&2; exit 1; }; }
+
+echo "== dataset and an untrained bundle (the native fixture of the browser tests)"
+salad() { cargo run -q -p salad -- "$@"; }
+[ -f data/mocap/Mean.npy ] || salad build-dataset > /tmp/salad-build-dataset.log
+salad init-model --out build/model-random
+
 echo "== native tests"
 cargo test --workspace --no-fail-fast 2>&1 | tee /tmp/salad-native-tests.log
-# Refuse a run that executed nothing.
-passed=$(grep -Eo 'test result: ok\. [0-9]+ passed' /tmp/salad-native-tests.log | awk '{s+=$4} END {print s+0}')
-echo "native tests passed: $passed"
-[ "$passed" -gt 0 ] || { echo "no native test ran" >&2; exit 1; }
+grep -q 'test result: FAILED' /tmp/salad-native-tests.log && { echo "native tests failed" >&2; exit 1; }
+need "$(count /tmp/salad-native-tests.log 'test result: ok\. [0-9]+ passed')" 100 "native tests"
+[ "${SALAD_SKIP_BROWSER:-0}" = 1 ] && exit 0
+
+# One target folder for native and wasm32 builds: wasm-pack first builds the
+# tests natively, which then reuses the native test build.
+echo "== browser tests (wasm-bindgen-test in headless Chromium, CPU and WebGPU)"
+port=8089
+python3 tests/browser/serve.py $port . &
+server=$!
+trap 'kill $server 2>/dev/null || true' EXIT
+# SwiftShader gives headless Chromium a WebGPU adapter (--enable-unsafe-webgpu):
+# the WebGPU parity test must run, not skip.
+# The tests run in a dedicated worker (tests/browser/main.rs), as the page's model does.
+# Cargo options go after the crate path, not after "--" (that reaches the test runner).
+SALAD_EXPECT_WEBGPU=1 WASM_BINDGEN_TEST_WEBDRIVER_JSON="$PWD/tests/browser/webdriver.json" \
+  WASM_BINDGEN_TEST_TIMEOUT=1200 SALAD_TEST_SERVER="http://127.0.0.1:$port/" \
+  wasm-pack test --headless --chrome --mode no-install crate --no-default-features --test browser 2>&1 | tee /tmp/salad-browser-tests.log
+need "$(count /tmp/salad-browser-tests.log 'test result: ok\. [0-9]+ passed')" 6 "browser tests"
+
+# The npm package's and the page's tests have not yet been seen passing; they
+# run with SALAD_PAGE_TESTS=1 until they have (README, "The browser").
+if [ "${SALAD_PAGE_TESTS:-0}" != 1 ]; then
+  echo "all default suites passed (SALAD_PAGE_TESTS=1 adds the npm and page tests)"
+  exit 0
+fi
+
+echo "== page and npm package (dev build)"
+SALAD_WASM_PROFILE=--dev SALAD_MODEL=build/model-random bash scripts/build-web.sh
+
+echo "== npm smoke test (Node $(node --version), bundler target)"
+node --experimental-wasm-modules --test tests/npm/ 2>&1 | tee /tmp/salad-npm-tests.log
+need "$(count /tmp/salad-npm-tests.log '^# pass [0-9]+')" 1 "npm smoke test"
+
+echo "== page end-to-end test (playwright-core, /usr/bin/chromium)"
+[ -d tests/browser/node_modules/playwright-core ] || npm install --prefix tests/browser --no-audit --no-fund
+node --test tests/browser/e2e.test.mjs 2>&1 | tee /tmp/salad-e2e-tests.log
+need "$(count /tmp/salad-e2e-tests.log '^# pass [0-9]+')" 1 "page test"
+echo "screenshot: target/e2e/page.png"
+
+if [ "${SALAD_BENCH:-0}" = 1 ]; then
+  echo "== benchmark (release build of the page)"
+  bash scripts/build-web.sh
+  node tests/browser/bench.mjs cpu webgpu | tee target/e2e/bench.json
+fi
+echo "all suites passed"

@@ -4,6 +4,9 @@
 //!
 //! Needs build/text-encoder/ from scripts/text-encoder/setup.sh (CI runs it first).
 
+// Native only: the browser suite is tests/browser/main.rs.
+#![cfg(not(target_arch = "wasm32"))]
+
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 

@@ -9,6 +9,7 @@ pub mod data;
 pub mod denoiser;
 pub mod diffusion;
 pub mod editing;
+pub mod evaluation;
 pub mod motion;
 pub mod pipeline;
 pub mod render;

@@ -38,3 +38,32 @@ pub fn unpack<'a, C: DeserializeOwned>(magic: &[u8; 8], version: u32, bytes: &'a
     }
     Ok((config, record))
 }
+
+/// A model's parameters as safetensors bytes, floats cast to `dtype`
+/// (`F32` for training runs, `F16` for the shipped weights: half the bytes).
+pub fn params_to_bytes<M: burn_store::ModuleSnapshot>(model: &M, dtype: burn::tensor::DType) -> Result<Vec<u8>, String> {
+    let mut store = burn_store::SafetensorsStore::from_bytes(None).with_to_adapter(burn_store::FloatCastAdapter::to(dtype));
+    model.save_into(&mut store).map_err(|e| e.to_string())?;
+    store.get_bytes().map_err(|e| e.to_string())
+}
+
+/// Loads parameters written by [`params_to_bytes`] (any float dtype) into
+/// `model` as float32; every parameter must come from the file and every
+/// tensor of the file must be used, so a file of another model is an error.
+pub fn params_from_bytes<M: burn_store::ModuleSnapshot>(model: &mut M, bytes: &[u8], what: &str) -> Result<(), String> {
+    let mut store = burn_store::SafetensorsStore::from_bytes(Some(bytes.to_vec()))
+        .with_from_adapter(burn_store::FloatCastAdapter::to(burn::tensor::DType::F32))
+        .allow_partial(true);
+    let r = model.load_from(&mut store).map_err(|e| format!("the {what} parameters are corrupt: {e}"))?;
+    if !r.errors.is_empty() || !r.missing.is_empty() || !r.unused.is_empty() {
+        let missing: Vec<&str> = r.missing.iter().map(|(p, _)| p.as_str()).collect();
+        return Err(format!(
+            "the weights do not fit this {what}: {} errors {:?}, missing {:?}, unexpected {:?}",
+            r.errors.len(),
+            r.errors.iter().take(3).map(|e| e.to_string()).collect::<Vec<_>>(),
+            missing.iter().take(5).collect::<Vec<_>>(),
+            r.unused.iter().take(5).collect::<Vec<_>>()
+        ));
+    }
+    Ok(())
+}

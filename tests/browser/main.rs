@@ -20,7 +20,10 @@ use wasm_bindgen::JsCast;
 use wasm_bindgen_futures::JsFuture;
 use wasm_bindgen_test::*;
 
-wasm_bindgen_test_configure!(run_in_browser);
+// In a dedicated worker, as the page runs the model: a long synchronous step
+// (loading 45 MB of weights, a CPU denoising step) never blocks the page the
+// test runner polls.
+wasm_bindgen_test_configure!(run_in_dedicated_worker);
 
 const BASE: &str = match option_env!("SALAD_TEST_SERVER") {
     Some(s) => s,
@@ -51,6 +54,15 @@ async fn fetch_json(url: &str) -> JsValue {
     let text: Function = get(&r, "text").unchecked_into();
     let t = JsFuture::from(js_sys::Promise::from(text.call0(&r).unwrap())).await.unwrap();
     JSON::parse(&t.as_string().unwrap()).unwrap()
+}
+
+async fn fetch_bytes(url: &str) -> Vec<u8> {
+    let f: Function = Reflect::get(&js_sys::global(), &"fetch".into()).unwrap().unchecked_into();
+    let r = JsFuture::from(js_sys::Promise::from(f.call1(&JsValue::NULL, &url.into()).unwrap())).await.unwrap();
+    assert!(get(&r, "ok").as_bool().unwrap(), "could not fetch {url}: start tests/browser/serve.py");
+    let ab: Function = get(&r, "arrayBuffer").unchecked_into();
+    let b = JsFuture::from(js_sys::Promise::from(ab.call0(&r).unwrap())).await.unwrap();
+    Uint8Array::new(&b).to_vec()
 }
 
 trait Pipe: Sized {
@@ -234,4 +246,36 @@ async fn bad_bundles_and_options_are_errors() {
     Reflect::set(&files, &"model.json".into(), &Uint8Array::from(&b"{\"format\":1}"[..])).unwrap();
     let e = Generator::from_files(files.into(), js(r#"{"backend":"cpu"}"#)).await.err().unwrap();
     assert!(message(&e).contains("manifest"), "{}", message(&e));
+}
+
+/// Issue #5: the served text encoder compiled to wasm32 gives the native numbers.
+#[wasm_bindgen_test]
+async fn text_encoder_matches_native() {
+    use salad::text::weights::{MANIFEST_FILE, TOKENIZER_FILE, WEIGHTS_F16_FILE};
+    let dir = format!("{BASE}build/model-random/");
+    let manifest = fetch_bytes(&format!("{dir}{MANIFEST_FILE}")).await;
+    let weights = fetch_bytes(&format!("{dir}{WEIGHTS_F16_FILE}")).await;
+    let tokenizer = fetch_bytes(&format!("{dir}{TOKENIZER_FILE}")).await;
+    let fx = fetch_json(&format!("{BASE}target/browser-fixture/reference.json")).await;
+    let cases = get(&fx, "text").dyn_into::<Array>().unwrap();
+    assert!(cases.length() >= 3, "the fixture holds the text cases");
+    #[allow(deprecated)]
+    for dev in [burn::tensor::Device::flex(), burn::tensor::Device::ndarray()] {
+        let enc = salad::text::TextEncoder::from_served_bytes(&manifest, &weights, &tokenizer, &dev).expect("encoder loads");
+        for c in cases.iter() {
+            let prompt = get(&c, "text").as_string().unwrap();
+            let f = enc.encode(&prompt).expect("encodes");
+            let ids: Vec<u32> = get(&c, "ids").dyn_into::<Array>().unwrap().iter().map(|v| v.as_f64().unwrap() as u32).collect();
+            assert_eq!(f.tokens[0].ids, ids, "{prompt}: token ids");
+            let hidden: Vec<f32> = f.hidden.into_data().convert::<f32>().try_into_vec::<f32>().unwrap();
+            let d = max_diff(&hidden, &floats(&c, "hidden"));
+            assert!(d < 1e-4, "{prompt}: hidden states differ from native by {d}");
+        }
+    }
+    // A corrupt weights file is refused by its checksum.
+    let mut bad = weights.clone();
+    let n = bad.len() / 2;
+    bad[n] ^= 0xff;
+    let e = salad::text::TextEncoder::from_served_bytes(&manifest, &bad, &tokenizer, &burn::tensor::Device::flex()).unwrap_err();
+    assert!(e.to_string().to_lowercase().contains("sha") || e.to_string().contains("checksum"), "{e}");
 }

@@ -1,7 +1,8 @@
 //! Native reference numbers for the browser parity test (tests/browser/main.rs):
 //! a fixed-seed generation and edit on the bundle in build/model-random, run
 //! with `Salad::generate` / `Salad::edit` on burn's ndarray backend, written to
-//! target/browser-fixture/reference.json. The bundle's weights are random and
+//! target/browser-fixture/reference.json, with the text encoder's hidden states
+//! for the sentences of tests/fixtures/text/minilm_reference.json. The bundle's weights are random and
 //! made per machine, so the fixture is made per run (tests/run.sh runs this
 //! before the browser tests) and records the bundle's checksums.
 
@@ -14,10 +15,11 @@ use std::path::Path;
 fn write_browser_reference() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let dir = root.join("build/model-random");
-    if !dir.join("model.json").exists() {
-        eprintln!("skipped: no bundle at {} (cargo run --release -p salad -- init-model)", dir.display());
-        return;
-    }
+    assert!(
+        dir.join("model.json").exists(),
+        "no bundle at {}: make one with `cargo run -p salad -- init-model` (tests/run.sh does)",
+        dir.display()
+    );
     #[allow(deprecated)]
     let dev = burn::tensor::Device::ndarray();
     let s = Salad::load_dir(&dir, &dev).expect("bundle loads");
@@ -25,6 +27,21 @@ fn write_browser_reference() {
     let m = s.generate(&req, &mut |_: usize, _: usize| true).expect("generate");
     let er = EditRequest { source: req.clone(), edit: Edit::Mirror { mode: "upper".into() }, self_attn_fraction: 0.2 };
     let (src, ed) = s.edit(&er, &mut |_: usize, _: usize| true).expect("edit");
+    // The served (f16) text encoder's full hidden states for the numpy fixture's sentences.
+    let fx: serde_json::Value = serde_json::from_slice(&std::fs::read(root.join("tests/fixtures/text/minilm_reference.json")).unwrap()).unwrap();
+    let text: Vec<serde_json::Value> = fx["sentences"]
+        .as_array()
+        .unwrap()
+        .iter()
+        // The fixture's empty-prompt case is a tokenizer error, tested natively.
+        .filter_map(|c| {
+            let prompt = c["text"].as_str().unwrap();
+            let f = s.text.encode(prompt).ok()?;
+            let hidden: Vec<f32> = f.hidden.into_data().convert::<f32>().try_into_vec::<f32>().unwrap();
+            Some(serde_json::json!({ "text": prompt, "ids": f.tokens[0].ids, "hidden": hidden }))
+        })
+        .collect();
+    assert!(text.len() >= 3, "the text fixture has sentences");
     let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("model.json")).unwrap()).unwrap();
     let out = serde_json::json!({
         "model": manifest["files"],
@@ -33,6 +50,7 @@ fn write_browser_reference() {
         "generate": m,
         "edit_source": src,
         "edit_edited": ed,
+        "text": text,
     });
     let od = root.join("target/browser-fixture");
     std::fs::create_dir_all(&od).unwrap();

@@ -48,10 +48,39 @@ pub struct Batch {
     pub captions: Vec<String>,
 }
 
-/// Sample a batch: random clips, one random caption each (dropped to "" with
-/// probability `drop`), latents sampled from the posterior.
-pub fn sample_batch(clips: &[LatentClip], b: usize, channels: usize, drop: f64, rng: &mut ChaCha8Rng, device: &Device) -> Batch {
-    let picks: Vec<usize> = (0..b).map(|_| rng.random_range(0..clips.len())).collect();
+/// Clips grouped by length into equal-sized buckets: a batch drawn from one
+/// bucket pads little (a batch is as long as its longest clip), and with
+/// equal bucket sizes every clip stays equally likely.
+pub struct LengthBuckets {
+    buckets: Vec<Vec<usize>>,
+}
+
+impl LengthBuckets {
+    pub fn new(clips: &[LatentClip], n: usize) -> Self {
+        let mut order: Vec<usize> = (0..clips.len()).collect();
+        order.sort_by_key(|&i| clips[i].frames);
+        let n = n.clamp(1, clips.len().max(1));
+        let size = order.len().div_ceil(n).max(1);
+        LengthBuckets { buckets: order.chunks(size).map(<[usize]>::to_vec).collect() }
+    }
+
+    /// `b` clip indices from one random bucket (weighted by its size).
+    pub fn pick(&self, b: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
+        let total: usize = self.buckets.iter().map(Vec::len).sum();
+        let (mut r, mut k) = (rng.random_range(0..total.max(1)), 0);
+        while k + 1 < self.buckets.len() && r >= self.buckets[k].len() {
+            r -= self.buckets[k].len();
+            k += 1;
+        }
+        let bucket = &self.buckets[k];
+        (0..b).map(|_| bucket[rng.random_range(0..bucket.len())]).collect()
+    }
+}
+
+/// Sample a batch: clips from one length bucket, one random caption each
+/// (dropped to "" with probability `drop`), latents sampled from the posterior.
+pub fn sample_batch(clips: &[LatentClip], buckets: &LengthBuckets, b: usize, channels: usize, drop: f64, rng: &mut ChaCha8Rng, device: &Device) -> Batch {
+    let picks = buckets.pick(b, rng);
     let t = picks.iter().map(|&i| clips[i].frames).max().unwrap_or(1);
     let per = 7 * channels;
     let mut z = vec![0f32; b * t * per];
@@ -84,4 +113,33 @@ pub fn text_batch(cache: &FeatureCache, captions: &[String], device: &Device) ->
 pub fn frame_mask(lengths: &[usize], t: usize, device: &Device) -> Tensor<4> {
     let m: Vec<f32> = lengths.iter().flat_map(|&l| (0..t).map(move |i| if i < l { 1.0 } else { 0.0 })).collect();
     Tensor::from_data(TensorData::new(m, [lengths.len(), t, 1, 1]), device)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn clip(frames: usize) -> LatentClip {
+        LatentClip { frames, mu: vec![0.0; frames * 7], logvar: vec![0.0; frames * 7], captions: vec![format!("{frames}")] }
+    }
+
+    #[test]
+    fn length_buckets_pad_little_and_cover_every_clip() {
+        let clips: Vec<LatentClip> = (10..50).map(clip).collect();
+        let buckets = LengthBuckets::new(&clips, 4);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut seen = vec![0usize; clips.len()];
+        for _ in 0..2000 {
+            let p = buckets.pick(4, &mut rng);
+            let (lo, hi) = (p.iter().map(|&i| clips[i].frames).min().unwrap(), p.iter().map(|&i| clips[i].frames).max().unwrap());
+            assert!(hi - lo < 10, "one bucket spans 10 lengths: {lo}..{hi}");
+            p.iter().for_each(|&i| seen[i] += 1);
+        }
+        // 8000 picks over 40 clips: 200 each on average.
+        assert!(seen.iter().all(|&n| (120..290).contains(&n)), "{seen:?}");
+        let b = sample_batch(&clips, &buckets, 3, 1, 0.0, &mut rng, &Device::default());
+        assert_eq!(b.z.dims()[0], 3);
+        assert_eq!(b.z.dims()[1], *b.lengths.iter().max().unwrap());
+    }
 }

@@ -36,6 +36,22 @@ impl DenoiserConfig {
         DenoiserConfig { dim: 128, heads: 4, ff_dim: 512, ..Self::paper() }
     }
 
+    /// The preset trained on a 2-core CPU: a quarter of the web width, same
+    /// depth, so a few thousand steps fit in an hour.
+    pub fn small() -> Self {
+        DenoiserConfig { dim: 64, heads: 4, ff_dim: 256, ..Self::paper() }
+    }
+
+    /// A preset by name: paper, web or small.
+    pub fn preset(name: &str) -> Result<Self, String> {
+        match name {
+            "paper" => Ok(Self::paper()),
+            "web" => Ok(Self::web()),
+            "small" => Ok(Self::small()),
+            p => Err(format!("unknown denoiser preset {p:?}: use paper, web or small")),
+        }
+    }
+
     pub fn validate(&self) -> Result<(), String> {
         if self.layers % 2 != 1 {
             return Err(format!("the skip transformer needs an odd number of layers, got {}", self.layers));
@@ -44,6 +60,25 @@ impl DenoiserConfig {
             return Err(format!("width {} is not divisible by {} heads", self.dim, self.heads));
         }
         Ok(())
+    }
+
+    /// Multiply-add FLOPs (2 per MAC) of one forward for one batch row of
+    /// `frames` latent frames × 7 parts and `text_len` text tokens: the
+    /// projections, attention scores and weighted sums, FFN, skips, input
+    /// and output MLPs (norms, FiLM and softmax are left out, as in the
+    /// reference count of shared/PERFORMANCE.md).
+    pub fn matmul_flops(&self, frames: usize, text_len: usize) -> f64 {
+        let (d, f, c) = (self.dim as f64, self.ff_dim as f64, self.latent_dim as f64);
+        let (t, l, j) = (frames as f64, text_len as f64, 7.0);
+        let n = t * j;
+        let temporal = 4.0 * n * d * d + 2.0 * j * t * t * d;
+        let skeletal = 4.0 * n * d * d + 2.0 * t * j * j * d;
+        let cross = 2.0 * n * d * d + 2.0 * l * d * d + 2.0 * n * l * d;
+        let ffn = 2.0 * n * d * f;
+        let layers = self.layers as f64 * (temporal + skeletal + cross + ffn);
+        let skips = (self.layers / 2) as f64 * n * 2.0 * d * d;
+        let io = n * (c * d + d * d) + n * (d * d + d * c) + l * self.text_dim as f64 * d;
+        2.0 * (layers + skips + io)
     }
 
     pub fn init(&self, device: &Device) -> Result<Denoiser, String> {

@@ -1,26 +1,27 @@
 //! Denoiser weights files (see [`crate::store`] for the layout).
 
 use super::{Denoiser, DenoiserConfig};
-use burn::module::Module;
-use burn::store::ModuleRecord;
-use burn::tensor::{Bytes, Device};
+use burn::tensor::{DType, Device};
 
 const MAGIC: &[u8; 8] = b"SALADDEN";
-const VERSION: u32 = 1;
+/// 2: parameters as safetensors (1 was burn's burnpack record).
+const VERSION: u32 = 2;
 
 /// A denoiser with the config it was built from.
 impl Denoiser {
     pub fn to_bytes(&self, config: &DenoiserConfig) -> Result<Vec<u8>, String> {
-        let record = self.clone().into_record().into_bytes().map_err(|e| e.to_string())?;
-        crate::store::pack(MAGIC, VERSION, config, &record)
+        self.to_bytes_as(config, DType::F32)
+    }
+
+    /// The weights file with the parameters stored as `dtype` (F32 or F16).
+    pub fn to_bytes_as(&self, config: &DenoiserConfig, dtype: DType) -> Result<Vec<u8>, String> {
+        crate::store::pack(MAGIC, VERSION, config, &crate::store::params_to_bytes(self, dtype)?)
     }
 
     pub fn load_bytes(bytes: &[u8], device: &Device) -> Result<(Self, DenoiserConfig), String> {
         let (config, record): (DenoiserConfig, _) = crate::store::unpack(MAGIC, VERSION, bytes, "denoiser")?;
-        let model = config.init(device)?;
-        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(record.to_vec()))
-            .map_err(|e| format!("the denoiser's parameter record is corrupt: {e}"))?;
-        let model = model.try_load_record(record).map_err(|e| format!("the weights do not fit this denoiser: {e}"))?;
+        let mut model = config.init(device)?;
+        crate::store::params_from_bytes(&mut model, record, "denoiser")?;
         Ok((model, config))
     }
 }

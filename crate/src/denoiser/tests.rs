@@ -94,3 +94,17 @@ fn save_load_is_exact_and_bad_files_are_errors() {
     other[8] = 9;
     assert!(Denoiser::load_bytes(&other, &device).unwrap_err().contains("version"));
 }
+
+#[test]
+fn matmul_flops_match_the_reference_count() {
+    // shared/PERFORMANCE.md: the official paper preset (CLIP features [77, 512]),
+    // 49 × 7 tokens: 4.69 GFLOP a batch row, 3.19 GFLOP for two rows of 16 × 7.
+    let official = DenoiserConfig { text_dim: 512, ..DenoiserConfig::paper() };
+    let one = official.matmul_flops(49, 77) / 1e9;
+    assert!((one - 4.69).abs() < 0.05, "{one} GFLOP");
+    let short = 2.0 * official.matmul_flops(16, 77) / 1e9;
+    assert!((short - 3.19).abs() < 0.05, "{short} GFLOP");
+    // The web preset: a quarter of the width-squared terms.
+    let web = DenoiserConfig::web().matmul_flops(49, 16) / 1e9;
+    assert!(web < one / 3.0, "{web}");
+}

@@ -2,7 +2,7 @@
 //! captions dropped to the empty prompt with p = 0.1 (for guidance), AdamW
 //! with warm-up and a step decay, checkpoints and resume.
 
-use super::data::{frame_mask, sample_batch, text_batch, LatentClip};
+use super::data::{frame_mask, sample_batch, text_batch, LatentClip, LengthBuckets};
 use super::{Conditioning, Denoiser, DenoiserConfig, NoControl};
 use crate::diffusion::NoiseSchedule;
 use crate::text::cache::FeatureCache;
@@ -36,6 +36,8 @@ pub struct DenoiserTrainConfig {
     pub checkpoint_minutes: f64,
     pub val_every: usize,
     pub log_every: usize,
+    /// Batches are drawn from this many equal-sized length buckets.
+    pub length_buckets: usize,
 }
 
 impl Default for DenoiserTrainConfig {
@@ -54,6 +56,7 @@ impl Default for DenoiserTrainConfig {
             checkpoint_minutes: 5.0,
             val_every: 1000,
             log_every: 50,
+            length_buckets: 8,
         }
     }
 }
@@ -81,9 +84,9 @@ struct State {
 }
 
 /// The v-prediction loss of one batch: mean squared error over valid frames.
-fn loss(model: &Denoiser, schedule: &NoiseSchedule, cache: &FeatureCache, clips: &[LatentClip], cfg: &DenoiserTrainConfig, rng: &mut ChaCha8Rng, device: &Device) -> Result<Tensor<1>, String> {
+fn loss(model: &Denoiser, schedule: &NoiseSchedule, cache: &FeatureCache, clips: &[LatentClip], buckets: &LengthBuckets, cfg: &DenoiserTrainConfig, rng: &mut ChaCha8Rng, device: &Device) -> Result<Tensor<1>, String> {
     let c = cfg.denoiser.latent_dim;
-    let batch = sample_batch(clips, cfg.batch_size, c, cfg.cond_drop, rng, device);
+    let batch = sample_batch(clips, buckets, cfg.batch_size, c, cfg.cond_drop, rng, device);
     let [b, t, _, _] = batch.z.dims();
     let mask = frame_mask(&batch.lengths, t, device);
     let eps: Vec<f32> = (0..b * t * 7 * c).map(|_| StandardNormal.sample(rng)).collect();
@@ -128,15 +131,25 @@ fn load(dir: &Path, cfg: &DenoiserTrainConfig, device: &Device) -> Result<Option
     Ok(Some((model, optim, state)))
 }
 
+/// What a caller sees of a run: every step's loss and each saved checkpoint
+/// (e.g. to render sample motions from it).
+pub trait TrainObserver {
+    fn step(&mut self, _step: usize, _loss: f64) {}
+    fn checkpoint(&mut self, _step: usize, _model: &Denoiser) -> Result<(), String> {
+        Ok(())
+    }
+}
+
 /// Train on latent clips (from [`super::data::encode_clips`]) with cached
 /// caption features. `device` must have autodiff. Writes `out_dir/checkpoint/`,
 /// `denoiser.bin` (weights for shipping) and `log.jsonl`.
-pub fn train(device: &Device, cfg: &DenoiserTrainConfig, train: &[LatentClip], val: &[LatentClip], cache: &FeatureCache, out_dir: &Path, resume: bool, mut on_step: impl FnMut(usize, f64)) -> Result<f64, String> {
+pub fn train(device: &Device, cfg: &DenoiserTrainConfig, train: &[LatentClip], val: &[LatentClip], cache: &FeatureCache, out_dir: &Path, resume: bool, observer: &mut dyn TrainObserver) -> Result<f64, String> {
     if train.is_empty() {
         return Err("no training clips".into());
     }
     std::fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
     let schedule = NoiseSchedule::salad();
+    let (train_buckets, val_buckets) = (LengthBuckets::new(train, cfg.length_buckets), LengthBuckets::new(val, cfg.length_buckets));
     let (mut model, mut optim, mut state) = match if resume { load(out_dir, cfg, device)? } else { None } {
         Some(l) => l,
         None => {
@@ -153,7 +166,7 @@ pub fn train(device: &Device, cfg: &DenoiserTrainConfig, train: &[LatentClip], v
     let mut last = f64::NAN;
     while state.step < cfg.max_steps {
         let lr = cfg.lr_at(state.step);
-        let l = loss(&model, &schedule, cache, train, cfg, &mut rng, device)?;
+        let l = loss(&model, &schedule, cache, train, &train_buckets, cfg, &mut rng, device)?;
         let v: f64 = l.clone().into_scalar::<f32>() as f64;
         if !v.is_finite() {
             return Err(format!("step {}: the loss is {v} (diverged); lower the learning rate", state.step));
@@ -162,7 +175,7 @@ pub fn train(device: &Device, cfg: &DenoiserTrainConfig, train: &[LatentClip], v
         model = optim.step(lr, model, grads);
         state.step += 1;
         (sum, n) = (sum + v, n + 1);
-        on_step(state.step, v);
+        observer.step(state.step, v);
         if state.step % cfg.log_every.max(1) == 0 {
             last = sum / n as f64;
             let row = serde_json::json!({"kind": "train", "step": state.step, "lr": lr, "loss": last, "steps_per_s": n as f64 / t_log.elapsed().as_secs_f64()});
@@ -175,7 +188,7 @@ pub fn train(device: &Device, cfg: &DenoiserTrainConfig, train: &[LatentClip], v
             let mut vr = ChaCha8Rng::seed_from_u64(99);
             let valid = model.valid();
             let vdev = valid.input1.weight.device();
-            let vals: Vec<f64> = (0..8).map(|_| loss(&valid, &schedule, cache, val, cfg, &mut vr, &vdev).map(|t| t.into_scalar::<f32>() as f64)).collect::<Result<_, _>>()?;
+            let vals: Vec<f64> = (0..8).map(|_| loss(&valid, &schedule, cache, val, &val_buckets, cfg, &mut vr, &vdev).map(|t| t.into_scalar::<f32>() as f64)).collect::<Result<_, _>>()?;
             let vloss = vals.iter().sum::<f64>() / vals.len() as f64;
             writeln!(log, "{}", serde_json::json!({"kind": "val", "step": state.step, "loss": vloss})).map_err(|e| e.to_string())?;
             state.best_val = Some(state.best_val.map_or(vloss, |b: f64| b.min(vloss)));
@@ -184,6 +197,7 @@ pub fn train(device: &Device, cfg: &DenoiserTrainConfig, train: &[LatentClip], v
             state.rng = RngState::of(&rng);
             state.elapsed_s = before + session.elapsed().as_secs_f64();
             save(out_dir, &model, &optim, &state)?;
+            observer.checkpoint(state.step, &model.valid())?;
             last_ckpt = Instant::now();
         }
     }

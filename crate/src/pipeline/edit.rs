@@ -2,7 +2,9 @@
 //! Algorithm 1), the edit applied by the attention controller.
 
 use super::request::{Edit, EditRequest, Motion};
-use super::{initial_noise, Progress, Salad, SaladError};
+use super::sample::{guide, mean_heat};
+use super::{initial_noise, Job, Latents, Progress, Salad, SaladError};
+use crate::denoiser::Conditioning;
 use crate::diffusion::Ddim;
 use crate::editing::{align_tokens, CrossEdit, EditController, MirrorMode};
 use crate::text::Tokens;
@@ -72,8 +74,8 @@ impl Salad {
         })
     }
 
-    /// The source motion and its edit, from the same noise.
-    pub fn edit(&self, r: &EditRequest, progress: &mut dyn Progress) -> Result<(Motion, Motion), SaladError> {
+    /// A checked edit request as a job: both prompts encoded, one noise.
+    pub fn start_edit(&self, r: &EditRequest) -> Result<EditJob, SaladError> {
         let g = &r.source;
         self.check(g)?;
         if !(0.0..=1.0).contains(&r.self_attn_fraction) {
@@ -86,26 +88,64 @@ impl Salad {
         let uncond = self.text.tokenizer().unconditional();
         let cond = self.conditioning(vec![uncond.clone(), src.clone(), uncond, tgt.clone()], t)?;
         let noise = initial_noise(g.seed, t, self.vae.config.latent_dim, &self.device());
-        let (mut zs, mut ze) = (noise.clone(), noise);
-        let mut ctrl = EditController::new(cross, r.self_attn_fraction, g.steps);
-        let guide = |v: Tensor<4>, u: Tensor<4>| u.clone() + (v - u) * g.guidance;
-        for (i, &step) in ddim.timesteps.iter().enumerate() {
-            ctrl.step = i;
-            let x = Tensor::cat(vec![zs.clone(), zs.clone(), ze.clone(), ze.clone()], 0);
-            let v = self.denoiser.forward(x, &[step; 4], &cond, &mut ctrl);
-            let mut b = v.chunk(4, 0).into_iter();
-            let (su, sc, eu, ec) = (b.next().unwrap(), b.next().unwrap(), b.next().unwrap(), b.next().unwrap());
-            zs = ddim.step(guide(sc, su), step, zs);
-            ze = ddim.step(guide(ec, eu), step, ze);
-            if !progress.step(i + 1, g.steps) {
-                return Err(SaladError::Cancelled);
-            }
-        }
-        let n = ctrl.heat_count.max(1) as f64;
-        let [hs, he] = ctrl.heat;
-        let zero = || Tensor::zeros([t * 7, 1], &self.device());
-        let source = self.finish(zs, hs.map(|h| h / n).unwrap_or_else(zero), &src)?;
-        let edited = self.finish(ze, he.map(|h| h / n).unwrap_or_else(zero), &tgt)?;
-        Ok((source, edited))
+        let ctrl = EditController::new(cross, r.self_attn_fraction, g.steps);
+        Ok(EditJob { ddim, cond, guidance: g.guidance, zs: noise.clone(), ze: noise, ctrl, src, tgt, next: 0 })
+    }
+
+    /// The source motion and its edit, from the same noise.
+    pub fn edit(&self, r: &EditRequest, progress: &mut dyn Progress) -> Result<(Motion, Motion), SaladError> {
+        let job = self.start_edit(r)?;
+        let mut out = self.run(job, progress)?.into_iter();
+        let (source, edited) = (out.next().expect("source"), out.next().expect("edit"));
+        Ok((self.finish(source)?, self.finish(edited)?))
+    }
+}
+
+/// The source and the edited generation in lockstep, one batch
+/// `[source uncond, source cond, edit uncond, edit cond]` a step: the
+/// controller sees each source map while the same edited map is formed.
+pub struct EditJob {
+    ddim: Ddim,
+    cond: Conditioning,
+    guidance: f64,
+    zs: Tensor<4>,
+    ze: Tensor<4>,
+    ctrl: EditController,
+    src: Tokens,
+    tgt: Tokens,
+    next: usize,
+}
+
+impl Job for EditJob {
+    fn step(&mut self, s: &Salad) {
+        let i = self.next;
+        self.ctrl.step = i;
+        let Some(&step) = self.ddim.timesteps.get(i) else { return };
+        let x = Tensor::cat(vec![self.zs.clone(), self.zs.clone(), self.ze.clone(), self.ze.clone()], 0);
+        let v = s.denoiser.forward(x, &[step; 4], &self.cond, &mut self.ctrl);
+        let mut b = v.chunk(4, 0).into_iter();
+        let (su, sc, eu, ec) = (b.next().unwrap(), b.next().unwrap(), b.next().unwrap(), b.next().unwrap());
+        self.zs = self.ddim.step(guide(sc, su, self.guidance), step, self.zs.clone());
+        self.ze = self.ddim.step(guide(ec, eu, self.guidance), step, self.ze.clone());
+        self.next += 1;
+    }
+
+    fn done(&self) -> usize {
+        self.next
+    }
+
+    fn total(&self) -> usize {
+        self.ddim.timesteps.len()
+    }
+
+    fn latents(self) -> Vec<Latents> {
+        let rows = self.zs.dims()[1] * 7;
+        let dev = self.zs.device();
+        let n = self.ctrl.heat_count;
+        let [hs, he] = self.ctrl.heat;
+        vec![
+            Latents { z: self.zs, heat: mean_heat(hs, n, rows, self.src.len(), &dev), tokens: self.src },
+            Latents { z: self.ze, heat: mean_heat(he, n, rows, self.tgt.len(), &dev), tokens: self.tgt },
+        ]
     }
 }

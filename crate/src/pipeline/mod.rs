@@ -7,10 +7,11 @@ pub mod request;
 mod sample;
 
 pub use request::{AttentionMap, Edit, EditRequest, GenerateRequest, Limits, Motion};
-pub use sample::{initial_noise, Progress};
+pub use edit::EditJob;
+pub use sample::{initial_noise, GenerateJob, Job, Latents, Progress};
 
 use crate::denoiser::Denoiser;
-use crate::diffusion::{Ddim, NoiseSchedule};
+use crate::diffusion::NoiseSchedule;
 use crate::motion::normalize::Normalizer;
 use crate::motion::{recover_from_ric, Features};
 use crate::skeleton::HUMANML3D_TOPOLOGY;
@@ -69,37 +70,44 @@ impl Salad {
 
     /// Generate one motion.
     pub fn generate(&self, r: &GenerateRequest, progress: &mut dyn Progress) -> Result<Motion, SaladError> {
-        self.check(r)?;
-        let tokens = self.text.tokenizer().encode(&r.prompt)?;
-        let t = r.frames / 4;
-        let noise = initial_noise(r.seed, t, self.vae.config.latent_dim, &self.device());
-        let ddim = Ddim::new(self.schedule.clone(), r.steps).map_err(SaladError::Argument)?;
-        let (z, heat) = self.sample(&ddim, noise, &tokens, r.guidance, progress)?;
-        self.finish(z, heat, &tokens)
+        let job = self.start_generate(r)?;
+        let out = self.run(job, progress)?.pop().expect("one motion");
+        self.finish(out)
     }
 
-    /// Latents to a motion: decode, denormalise, recover joints.
-    fn finish(&self, z: Tensor<4>, heat: Tensor<2>, tokens: &Tokens) -> Result<Motion, SaladError> {
-        let t = z.dims()[1];
-        let x = self.vae.decode(z)?;
+    /// Latents to a motion, reading the device synchronously.
+    pub fn finish(&self, l: Latents) -> Result<Motion, SaladError> {
+        let x = self.vae.decode(l.z)?;
+        let heat_dims = l.heat.dims();
+        self.motion(host(x)?, &host(l.heat)?, heat_dims, &l.tokens)
+    }
+
+    /// The decoded, normalised features [1, N, 263] and the heat, read from
+    /// the device by the caller, as a motion: denormalise, recover joints,
+    /// words' attention maps.
+    pub fn motion(&self, decoded: Vec<f32>, heat: &[f32], heat_dims: [usize; 2], tokens: &Tokens) -> Result<Motion, SaladError> {
         let dim = self.normalizer.dim();
-        let raw: Vec<f32> = x.into_data().try_to_vec::<f32>().map_err(|e| SaladError::Argument(format!("{e:?}")))?;
-        let features = self.normalizer.denormalize(&Features { dim, data: raw });
+        if decoded.is_empty() || decoded.len() % dim != 0 {
+            return Err(SaladError::Argument(format!("decoded motion of {} values is not frames x {dim}", decoded.len())));
+        }
+        let features = self.normalizer.denormalize(&Features { dim, data: decoded });
         let joints: Vec<f32> = recover_from_ric(&features, 22).iter().flatten().flatten().map(|&v| v as f32).collect();
-        let attention = attention_map(heat, tokens, t);
+        let attention = attention_map(heat, heat_dims, tokens, features.frames() / 4);
         Ok(Motion { fps: 20.0, frames: features.frames(), joints, features: features.data, attention })
     }
 }
 
+fn host<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, SaladError> {
+    t.into_data().convert::<f32>().try_into_vec::<f32>().map_err(|e| SaladError::Argument(format!("reading a result from the device failed: {e:?}")))
+}
+
 /// Token heat [T·7, L] to word heat [7][T][W]: a word's map is the sum of its pieces'.
-fn attention_map(heat: Tensor<2>, tokens: &Tokens, t: usize) -> AttentionMap {
-    let [rows, l] = heat.dims();
-    let h: Vec<f32> = heat.into_data().try_to_vec::<f32>().unwrap_or_default();
+fn attention_map(h: &[f32], [rows, l]: [usize; 2], tokens: &Tokens, t: usize) -> AttentionMap {
     let words = tokens.words.clone();
     let w = words.len();
     let parts = HUMANML3D_TOPOLOGY.body_parts();
     let mut data = vec![0f32; parts.len() * t * w];
-    for r in 0..rows.min(t * parts.len()) {
+    for r in 0..rows.min(t * parts.len()).min(h.len() / l.max(1)) {
         let (frame, part) = (r / parts.len(), r % parts.len());
         for (k, word) in tokens.word_ids.iter().enumerate().take(l) {
             if let Some(word) = word {

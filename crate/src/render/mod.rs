@@ -3,5 +3,5 @@
 
 #[cfg(target_arch = "wasm32")]
 pub mod scene;
-#[cfg(feature = "cli")]
+#[cfg(all(feature = "cli", not(target_arch = "wasm32")))]
 pub mod strip;

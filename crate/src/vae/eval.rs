@@ -124,7 +124,7 @@ pub fn validate(vae: &Vae, clips: &[&Features], norm: &Normalizer, weights: &Los
     Ok(ValStats { mpjpe_mm: err_sum / poses.max(1) as f64, loss, clips: count, frames: poses })
 }
 
-#[cfg(test)]
+#[cfg(all(test, not(target_arch = "wasm32")))]
 mod tests {
     use super::*;
 

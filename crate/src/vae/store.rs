@@ -2,32 +2,34 @@
 //! file alone rebuilds the VAE, natively and in the browser.
 //!
 //! Layout: [`crate::store`] with the tag `b"SALADVAE"`: format version (u32), length of the
-//! JSON [`VaeConfig`] (u32), that JSON, then burn's burnpack record of the
-//! parameters (`Module::into_record().into_bytes()`).
+//! JSON [`VaeConfig`] (u32), that JSON, then the parameters as safetensors
+//! (float32, or float16 for shipping; loaded as float32 either way).
 
-use burn::module::Module;
-use burn::store::ModuleRecord;
-use burn::tensor::{Bytes, Device};
+use burn::tensor::{DType, Device};
 
 use super::{Vae, VaeConfig, VaeError};
 
 const MAGIC: &[u8; 8] = b"SALADVAE";
-const VERSION: u32 = 1;
+const VERSION: u32 = 2;
 
 impl Vae {
     /// The weights file as bytes (see the module docs for the layout).
     pub fn to_bytes(&self) -> Result<Vec<u8>, VaeError> {
-        let record = self.clone().into_record().into_bytes().map_err(|e| VaeError::Format(e.to_string()))?;
-        crate::store::pack(MAGIC, VERSION, &self.config, &record).map_err(VaeError::Format)
+        self.to_bytes_as(DType::F32)
+    }
+
+    /// The weights file with the parameters stored as `dtype` (F32 or F16).
+    pub fn to_bytes_as(&self, dtype: DType) -> Result<Vec<u8>, VaeError> {
+        let params = crate::store::params_to_bytes(self, dtype).map_err(VaeError::Format)?;
+        crate::store::pack(MAGIC, VERSION, &self.config, &params).map_err(VaeError::Format)
     }
 
     /// Rebuilds a VAE from [`Vae::to_bytes`]'s output, on `device`.
     pub fn load_bytes(bytes: &[u8], device: &Device) -> Result<Self, VaeError> {
         let (config, record) = split(bytes)?;
-        let vae = Vae::new(&config, device)?;
-        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(record.to_vec()))
-            .map_err(|e| VaeError::Format(format!("the parameter record is corrupt: {e}")))?;
-        vae.try_load_record(record).map_err(|e| VaeError::Format(format!("the weights do not fit this VAE: {e}")))
+        let mut vae = Vae::new(&config, device)?;
+        crate::store::params_from_bytes(&mut vae, record, "VAE").map_err(VaeError::Format)?;
+        Ok(vae)
     }
 
     /// Writes the weights file atomically (a temporary file, then a rename).
@@ -78,6 +80,20 @@ mod tests {
     #[allow(deprecated)]
     fn save_load_decode_is_bit_exact_on_ndarray() {
         roundtrip_on(Device::ndarray());
+    }
+
+    #[test]
+    fn half_precision_file_is_half_the_size_and_decodes_closely() {
+        let dev = device();
+        let vae = Vae::new(&VaeConfig::paper(), &dev).unwrap();
+        let (full, half) = (vae.to_bytes().unwrap(), vae.to_bytes_as(DType::F16).unwrap());
+        assert!((half.len() as f64) < 0.56 * full.len() as f64, "{} vs {}", half.len(), full.len());
+        let z = Tensor::<4>::random([1, 5, 7, 32], Distribution::Normal(0.0, 1.0), &dev);
+        let a = to_vec(vae.decode(z.clone()).unwrap());
+        let b = to_vec(Vae::load_bytes(&half, &dev).unwrap().decode(z).unwrap());
+        let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        let scale = a.iter().map(|x| x.abs()).fold(0.0f32, f32::max);
+        assert!(worst > 0.0 && worst < 5e-3 * scale.max(1.0), "f16 error {worst} (scale {scale})");
     }
 
     #[test]

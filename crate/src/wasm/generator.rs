@@ -76,6 +76,30 @@ fn parse<T: for<'de> Deserialize<'de>>(v: JsValue, what: &str) -> Result<T, JsVa
     if !v.is_object() {
         return Err(js_error(format!("{what} takes one object, e.g. {{ prompt: \"a person walks\", frames: 120 }}")));
     }
+    // serde_wasm_bindgen lets unknown keys through: a typo ("sed") must not be ignored.
+    let allowed: &[&str] = if what == "edit" {
+        &["prompt", "frames", "steps", "guidance", "seed", "edit", "self_attn_fraction"]
+    } else {
+        &["prompt", "frames", "steps", "guidance", "seed"]
+    };
+    for k in js_sys::Object::keys(v.unchecked_ref()).iter().filter_map(|k| k.as_string()) {
+        if !allowed.contains(&k.as_str()) {
+            return Err(js_error(format!("bad {what} request: unknown field `{k}`, expected one of {}", allowed.join(", "))));
+        }
+    }
+    // serde's messages do not name the field of a bad number: check the counts first.
+    for k in ["frames", "steps", "seed", "guidance"] {
+        let x = prop(&v, k);
+        if x.is_undefined() {
+            continue;
+        }
+        let Some(n) = x.as_f64() else {
+            return Err(js_error(format!("{k} must be a number, got {}", x.as_string().map(|s| format!("{s:?}")).unwrap_or_else(|| format!("{x:?}")))));
+        };
+        if k != "guidance" && (n < 0.0 || n.fract() != 0.0 || !n.is_finite()) {
+            return Err(js_error(format!("{k} must be a whole number of at least 0, got {n}")));
+        }
+    }
     serde_wasm_bindgen::from_value(v).map_err(|e| js_error(format!("bad {what} request: {e}")))
 }
 

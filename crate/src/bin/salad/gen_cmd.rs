@@ -5,6 +5,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use salad::data::npy;
 use salad::denoiser::DenoiserConfig;
 use salad::pipeline::bundle::write_bundle;
+use salad::render::strip::{save_strip, StripOptions, StripRow};
 use salad::pipeline::{Edit, EditRequest, GenerateRequest, Limits, Motion, Salad};
 use salad::text::weights::{convert_weights, MANIFEST_FILE, TOKENIZER_FILE, WEIGHTS_F16_FILE};
 use salad::vae::{Vae, VaeConfig};
@@ -26,7 +27,7 @@ pub struct InitArgs {
     /// Output bundle folder.
     #[arg(long, default_value = "build/model-random")]
     pub out: PathBuf,
-    /// web or paper.
+    /// paper, web or small.
     #[arg(long, default_value = "web")]
     pub preset: String,
     /// Dataset folder whose Mean.npy/Std.npy the bundle carries.
@@ -55,11 +56,8 @@ pub fn text_files(src: &Path, cache: &Path) -> Result<BTreeMap<String, Vec<u8>>,
 
 pub fn init(a: InitArgs) -> Result<(), String> {
     let dev = burn::tensor::Device::flex();
-    let (vcfg, dcfg) = match a.preset.as_str() {
-        "web" => (VaeConfig::web(), DenoiserConfig::web()),
-        "paper" => (VaeConfig::paper(), DenoiserConfig::paper()),
-        p => return Err(format!("unknown preset {p:?}: use web or paper")),
-    };
+    let dcfg = DenoiserConfig::preset(&a.preset)?;
+    let vcfg = if a.preset == "paper" { VaeConfig::paper() } else { VaeConfig::web() };
     let vae = Vae::new(&vcfg, &dev).map_err(|e| e.to_string())?;
     let den = dcfg.init(&dev)?;
     let mut files = text_files(&a.text_encoder, &a.text_encoder.join("served"))?;
@@ -69,6 +67,46 @@ pub fn init(a: InitArgs) -> Result<(), String> {
     files.insert("Std.npy".into(), read(&a.dataset.join("Std.npy"))?);
     write_bundle(&a.out, files, &format!("untrained ({} preset, random weights)", a.preset), Limits::default())?;
     println!("wrote an untrained {} bundle to {}", a.preset, a.out.display());
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct BundleArgs {
+    /// Trained VAE weights (default: the shipped ones).
+    #[arg(long, default_value = "weights/vae.bin")]
+    pub vae: PathBuf,
+    /// Trained denoiser weights (default: the shipped ones).
+    #[arg(long, default_value = "weights/denoiser.bin")]
+    pub denoiser: PathBuf,
+    /// Folder with the Mean.npy/Std.npy the model was trained with (a dataset folder, or weights/).
+    #[arg(long, default_value = "weights")]
+    pub dataset: PathBuf,
+    #[arg(long, default_value = "build/text-encoder")]
+    pub text_encoder: PathBuf,
+    #[arg(long, default_value = "web/model")]
+    pub out: PathBuf,
+    /// Store the VAE and denoiser parameters as float32 (default: float16).
+    #[arg(long)]
+    pub full_precision: bool,
+    /// One line for the manifest (what was trained, how long).
+    #[arg(long, default_value = "trained")]
+    pub description: String,
+}
+
+/// A bundle from trained weights: the page's and the CLI's model folder.
+pub fn bundle(a: BundleArgs) -> Result<(), String> {
+    let dev = burn::tensor::Device::flex();
+    let dtype = if a.full_precision { burn::tensor::DType::F32 } else { burn::tensor::DType::F16 };
+    let vae = Vae::load_weights(&a.vae, &dev).map_err(|e| e.to_string())?;
+    let (den, dcfg) = salad::denoiser::Denoiser::load_bytes(&read(&a.denoiser)?, &dev).map_err(|e| format!("{}: {e}", a.denoiser.display()))?;
+    let mut files = text_files(&a.text_encoder, &a.text_encoder.join("served"))?;
+    files.insert("vae.bin".into(), vae.to_bytes_as(dtype).map_err(|e| e.to_string())?);
+    files.insert("denoiser.bin".into(), den.to_bytes_as(&dcfg, dtype)?);
+    files.insert("Mean.npy".into(), read(&a.dataset.join("Mean.npy"))?);
+    files.insert("Std.npy".into(), read(&a.dataset.join("Std.npy"))?);
+    let total: usize = files.values().map(Vec::len).sum();
+    write_bundle(&a.out, files, &a.description, Limits::default())?;
+    println!("wrote a {dtype:?} bundle of {:.1} MB to {}", total as f64 / 1e6, a.out.display());
     Ok(())
 }
 
@@ -95,7 +133,7 @@ pub struct GenArgs {
     /// flex or ndarray.
     #[arg(long, default_value = "flex")]
     pub backend: String,
-    /// Output file: .json (joints and attention), .bvh or .npy (HumanML3D features).
+    /// Output file: .json (joints and attention), .bvh, .npy (HumanML3D features) or .png (a stick-figure strip).
     #[arg(long, short)]
     pub out: PathBuf,
 }
@@ -125,7 +163,12 @@ pub fn write_motion(path: &Path, m: &Motion) -> Result<(), String> {
         Some("json") => std::fs::write(path, salad::pipeline::motion_json(m)).map_err(io),
         Some("bvh") => std::fs::write(path, salad::bvh::write_bvh(&HUMANML3D, &m.poses(), m.fps)?).map_err(io),
         Some("npy") => npy::write(path, &[m.frames, 263], &m.features),
-        _ => Err(format!("{}: the output must end in .json, .bvh or .npy", path.display())),
+        Some("png") => {
+            let poses = m.poses();
+            let row = StripRow { title: path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(), frames: &poses };
+            save_strip(path, &[row], &HUMANML3D, &StripOptions::default())
+        }
+        _ => Err(format!("{}: the output must end in .json, .bvh, .npy or .png (a stick-figure strip)", path.display())),
     }
 }
 

@@ -1,13 +1,28 @@
 //! `salad`: the native command line — dataset building, training,
 //! generation, editing and evaluation.
 
+// The command line is native; a wasm32 build (wasm-pack compiles every
+// target) gets an empty program.
+#![cfg_attr(target_arch = "wasm32", allow(unused))]
+
+#[cfg(target_arch = "wasm32")]
+fn main() {}
+
+#[cfg(not(target_arch = "wasm32"))]
 mod data_cmd;
+#[cfg(not(target_arch = "wasm32"))]
+mod eval_cmd;
+#[cfg(not(target_arch = "wasm32"))]
 mod gen_cmd;
+#[cfg(not(target_arch = "wasm32"))]
 mod train_cmd;
 
+#[cfg(not(target_arch = "wasm32"))]
 use clap::{Parser, Subcommand};
+#[cfg(not(target_arch = "wasm32"))]
 use std::process::ExitCode;
 
+#[cfg(not(target_arch = "wasm32"))]
 #[derive(Parser)]
 #[command(name = "salad", version, about = "SALAD text-to-motion: data, training, generation, editing")]
 struct Cli {
@@ -15,6 +30,7 @@ struct Cli {
     command: Command,
 }
 
+#[cfg(not(target_arch = "wasm32"))]
 #[derive(Subcommand)]
 enum Command {
     /// Build a HumanML3D-format dataset folder from the shared motion capture.
@@ -29,14 +45,19 @@ enum Command {
     TrainVae(train_cmd::VaeArgs),
     /// Reconstruction MPJPE of a trained VAE on a split of a dataset folder.
     EvalVae(train_cmd::EvalVaeArgs),
+    /// Foot skating, floor penetration and jitter of real (and generated) motions of a split.
+    EvalPhysics(eval_cmd::PhysicsArgs),
     /// Train the denoiser on a dataset folder with a trained VAE.
     TrainDenoiser(train_cmd::DenoiserArgs),
+    /// Pack trained VAE and denoiser weights (half precision) with the text encoder into a model bundle.
+    Bundle(gen_cmd::BundleArgs),
     /// Generate a motion from a text prompt.
     Generate(gen_cmd::GenArgs),
     /// Generate a motion and an edit of it (word swap, refinement, re-weighting, mirroring).
     Edit(gen_cmd::EditArgs),
 }
 
+#[cfg(not(target_arch = "wasm32"))]
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -47,6 +68,8 @@ fn main() -> ExitCode {
         Command::TrainVae(a) => train_cmd::vae(a),
         Command::TrainDenoiser(a) => train_cmd::denoiser(a),
         Command::EvalVae(a) => train_cmd::eval_vae(a),
+        Command::EvalPhysics(a) => eval_cmd::physics_cmd(a),
+        Command::Bundle(a) => gen_cmd::bundle(a),
         Command::Generate(a) => gen_cmd::generate(a),
         Command::Edit(a) => gen_cmd::edit(a),
     };

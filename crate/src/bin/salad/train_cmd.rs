@@ -85,7 +85,7 @@ pub struct DenoiserArgs {
     pub text_encoder: PathBuf,
     #[arg(long, default_value = "runs/denoiser-web")]
     pub out: PathBuf,
-    /// web or paper.
+    /// paper, web or small.
     #[arg(long, default_value = "web")]
     pub preset: String,
     #[arg(long, default_value_t = 50_000)]
@@ -109,6 +109,59 @@ pub struct DenoiserArgs {
     pub bundle: Option<PathBuf>,
     #[arg(long, default_value = "flex")]
     pub backend: String,
+    /// Render sample motions (BVH and a PNG strip) at a checkpoint at most
+    /// every this many steps (0: never).
+    #[arg(long, default_value_t = 2000)]
+    pub sample_every: usize,
+}
+
+/// Prompts rendered at checkpoints: two phrased like the captions, one not.
+const SAMPLE_PROMPTS: [&str; 3] = ["a person walks forward", "a person waves with the right hand", "someone jumps on the spot twice"];
+
+/// The progress bar, and sample motions from checkpoints.
+struct Samples<'a> {
+    bar: &'a indicatif::ProgressBar,
+    dir: PathBuf,
+    vae: &'a salad::vae::Vae,
+    text: &'a salad::text::TextEncoder,
+    normalizer: &'a salad::motion::normalize::Normalizer,
+    every: usize,
+    last: Option<usize>,
+}
+
+impl salad::denoiser::train::TrainObserver for Samples<'_> {
+    fn step(&mut self, step: usize, loss: f64) {
+        self.bar.set_position(step as u64);
+        self.bar.set_message(format!("loss {loss:.4}"));
+    }
+
+    fn checkpoint(&mut self, step: usize, model: &salad::denoiser::Denoiser) -> Result<(), String> {
+        if self.every == 0 || self.last.is_some_and(|l| step < l + self.every) {
+            return Ok(());
+        }
+        self.last = Some(step);
+        let s = salad::pipeline::Salad {
+            vae: self.vae.clone(),
+            denoiser: model.clone(),
+            text: self.text.clone(),
+            normalizer: self.normalizer.clone(),
+            schedule: salad::diffusion::NoiseSchedule::salad(),
+            limits: salad::pipeline::Limits::default(),
+        };
+        let dir = self.dir.join(format!("step{step:06}"));
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let mut motions = Vec::new();
+        for (i, p) in SAMPLE_PROMPTS.iter().enumerate() {
+            let r = salad::pipeline::GenerateRequest { prompt: p.to_string(), frames: 120, steps: 50, guidance: 7.5, seed: i as u64 };
+            let m = s.generate(&r, &mut |_: usize, _: usize| true).map_err(|e| e.to_string())?;
+            super::gen_cmd::write_motion(&dir.join(format!("{i}.bvh")), &m)?;
+            motions.push((p.to_string(), m.poses()));
+        }
+        let rows: Vec<salad::render::strip::StripRow> = motions.iter().map(|(t, f)| salad::render::strip::StripRow { title: t.clone(), frames: f }).collect();
+        salad::render::strip::save_strip(&dir.join("samples.png"), &rows, &salad::HUMANML3D, &Default::default())?;
+        self.bar.println(format!("step {step}: samples in {}", dir.display()));
+        Ok(())
+    }
 }
 
 pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
@@ -116,11 +169,7 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
     use salad::denoiser::{data::encode_clips, DenoiserConfig};
     use salad::text::cache::{CacheDType, FeatureCache};
     use salad::text::weights::{MANIFEST_FILE, TOKENIZER_FILE, WEIGHTS_F16_FILE};
-    let dcfg = match a.preset.as_str() {
-        "web" => DenoiserConfig::web(),
-        "paper" => DenoiserConfig::paper(),
-        p => return Err(format!("unknown preset {p:?}: use web or paper")),
-    };
+    let dcfg = DenoiserConfig::preset(&a.preset)?;
     let device = super::gen_cmd::device(&a.backend)?;
     let train_set = load_split(&a.dataset, "train", 1)?;
     let val_set = load_split(&a.dataset, "val", 1)?;
@@ -162,22 +211,20 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
     println!("training the denoiser on {} clips (val {}), {} steps", train_lat.len(), val_lat.len(), a.steps);
     let bar = indicatif::ProgressBar::new(a.steps as u64);
     bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} [{elapsed}<{eta}] {per_sec} {msg}").unwrap());
-    let last = train(&device.autodiff(), &cfg, &train_lat, &val_lat, &cache, &a.out, a.resume, |s, l| {
-        bar.set_position(s as u64);
-        bar.set_message(format!("loss {l:.4}"));
-    })?;
+    let mut observer = Samples { bar: &bar, dir: a.out.join("samples"), vae: &vae, text: &encoder, normalizer: norm, every: a.sample_every, last: None };
+    let last = train(&device.autodiff(), &cfg, &train_lat, &val_lat, &cache, &a.out, a.resume, &mut observer)?;
     bar.finish();
     println!("final training loss {last:.4}");
     if let Some(dir) = &a.bundle {
-        let read = |p: &std::path::Path| std::fs::read(p).map_err(|e| format!("{}: {e}", p.display()));
-        let mut files = text_files;
-        files.insert("vae.bin".into(), read(&a.vae)?);
-        files.insert("denoiser.bin".into(), read(&a.out.join("denoiser.bin"))?);
-        files.insert("Mean.npy".into(), read(&a.dataset.join("Mean.npy"))?);
-        files.insert("Std.npy".into(), read(&a.dataset.join("Std.npy"))?);
-        let desc = format!("{} preset, denoiser {} steps on {}", a.preset, a.steps, a.dataset.display());
-        salad::pipeline::bundle::write_bundle(dir, files, &desc, salad::pipeline::Limits::default())?;
-        println!("wrote the model bundle to {}", dir.display());
+        super::gen_cmd::bundle(super::gen_cmd::BundleArgs {
+            vae: a.vae.clone(),
+            denoiser: a.out.join("denoiser.bin"),
+            dataset: a.dataset.clone(),
+            text_encoder: a.text_encoder.clone(),
+            out: dir.clone(),
+            full_precision: false,
+            description: format!("{} preset, denoiser {} steps on {}", a.preset, a.steps, a.dataset.display()),
+        })?;
     }
     Ok(())
 }
