@@ -54,7 +54,15 @@ pub fn params_from_bytes<M: burn_store::ModuleSnapshot>(model: &mut M, bytes: &[
     let mut store = burn_store::SafetensorsStore::from_bytes(Some(bytes.to_vec()))
         .with_from_adapter(burn_store::FloatCastAdapter::to(burn::tensor::DType::F32))
         .allow_partial(true);
-    let r = model.load_from(&mut store).map_err(|e| format!("the {what} parameters are corrupt: {e}"))?;
+    let r = model.load_from(&mut store).map_err(|e| {
+        let m = e.to_string();
+        let short: String = m.chars().take(240).collect();
+        if m.contains("Mismatch") {
+            format!("the weights do not fit this {what}: {short}…")
+        } else {
+            format!("the {what} parameters are corrupt: {short}")
+        }
+    })?;
     if !r.errors.is_empty() || !r.missing.is_empty() || !r.unused.is_empty() {
         let missing: Vec<&str> = r.missing.iter().map(|(p, _)| p.as_str()).collect();
         return Err(format!(

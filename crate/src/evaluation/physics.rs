@@ -99,7 +99,8 @@ mod tests {
     fn standing_still_is_clean() {
         let s = physics(&motion(30, |_| [0.0; 3]), &HUMANML3D, 20.0);
         assert!(s.contact_ratio > 0.4, "the feet touch the floor: {s:?}");
-        assert_eq!((s.skating_m_s, s.penetration_mm, s.jitter_m_s3), (0.0, 0.0, 0.0));
+        assert_eq!((s.skating_m_s, s.penetration_mm), (0.0, 0.0));
+        assert!(s.jitter_m_s3 < 1e-9, "float rounding only: {s:?}");
     }
 
     #[test]
