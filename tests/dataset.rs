@@ -4,7 +4,7 @@
 #![cfg(not(target_arch = "wasm32"))]
 
 use salad::data::builder::build;
-use salad::data::loader::load_split;
+use salad::data::loader::{label_of, load_labels, load_split};
 use salad::data::sources::{all_clips, ClipLabel, SourceClip};
 use std::path::{Path, PathBuf};
 
@@ -89,6 +89,11 @@ fn builds_deterministically_and_reports_bad_takes() {
     let mirrored = d.clips.iter().find(|c| c.name == format!("M{}", wave.name)).unwrap();
     assert!(wave.captions.iter().all(|c| c.caption.contains("left")));
     assert!(mirrored.captions.iter().all(|c| c.caption.contains("right") && !c.caption.contains("left")));
+    // Content labels for the label classifier, mirrored like the captions.
+    let labels = load_labels(&a).unwrap();
+    assert_eq!(labels.len(), sa.clips);
+    assert_eq!(label_of(&labels, &wave.name), Some("wave-left-hand"));
+    assert_eq!(label_of(&labels, &mirrored.name), Some("wave-right-hand"));
 
     // Damaged files are errors that name the file.
     let victim = a.join("new_joint_vecs").join(format!("{}.npy", wave.name));

@@ -60,6 +60,32 @@ fn same_seed_same_motion_and_shapes() {
     assert_ne!(a.joints, c.joints, "another seed gives another motion");
 }
 
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+#[test]
+fn a_batch_equals_its_single_generations() {
+    let m = model();
+    let rs = [
+        GenerateRequest { frames: 56, seed: 3, ..req("a person waves with the left hand") },
+        GenerateRequest { frames: 40, seed: 4, ..req("someone jumps") },
+    ];
+    let batch = m.generate_batch(&rs, &mut none()).unwrap();
+    assert_eq!(batch.len(), 2);
+    for (r, b) in rs.iter().zip(&batch) {
+        let single = m.generate(r, &mut none()).unwrap();
+        assert_eq!(b.frames, single.frames);
+        assert_eq!(b.attention.words, single.attention.words);
+        assert!(max_diff(&b.features, &single.features) < 1e-3, "features differ by {}", max_diff(&b.features, &single.features));
+        assert!(max_diff(&b.attention.data, &single.attention.data) < 1e-4);
+    }
+    let mixed = [req("a person walks"), GenerateRequest { steps: 5, ..req("a person walks") }];
+    assert!(m.generate_batch(&mixed, &mut none()).unwrap_err().to_string().contains("share steps"));
+    assert!(m.generate_batch(&[], &mut none()).is_err());
+}
+
 #[test]
 fn bad_arguments_are_errors() {
     let m = model();

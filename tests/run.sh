@@ -1,34 +1,34 @@
 #!/usr/bin/env bash
 # The project's test command (see README): native unit and integration tests,
 # then the browser tests (wasm in headless Chromium on the CPU and WebGPU
-# backends), the npm package's Node smoke test and the page's end-to-end test.
-# SALAD_BROWSER=1: also the browser tests. SALAD_PAGE_TESTS=1 (with it): also the
-# npm package and page tests. SALAD_BENCH=1 (with SALAD_PAGE_TESTS=1): also the browser benchmark.
-# SALAD_SLOW=1: also the slow suites (long training, full evaluation).
+# backends). SALAD_BROWSER=0 skips the browser tests (scripts/install-tools.sh
+# installs their tools unless it is 0 too). SALAD_PAGE_TESTS=1 adds the npm
+# package's Node smoke test and the page's end-to-end test; SALAD_BENCH=1 (with
+# it) the browser benchmark. SALAD_SLOW=1: also the slow suites.
 # Every runner must report executed tests; one that runs none fails the script.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 count() { { grep -Eo "$2" "$1" || true; } | grep -Eo '[0-9]+' | awk '{s+=$1} END {print s+0}'; }
 need() { [ "$1" -ge "$2" ] || { echo "$3: $1 passed, expected at least $2" >&2; exit 1; }; }
 
+# The test build first: it builds the command line too, with the features the
+# tests resolve (a separate `cargo run` would build burn a second time).
+echo "== native test build"
+cargo test --workspace --no-run
+salad() { target/debug/salad "$@"; }
 echo "== dataset and an untrained bundle (the native fixture of the browser tests)"
-salad() { cargo run -q -p salad -- "$@"; }
-[ -f data/mocap/Mean.npy ] || salad build-dataset > /tmp/salad-build-dataset.log
+[ -f data/mocap/labels.tsv ] || salad build-dataset > /tmp/salad-build-dataset.log
 salad init-model --out build/model-random
 
 echo "== native tests"
 cargo test --workspace --no-fail-fast 2>&1 | tee /tmp/salad-native-tests.log
 grep -q 'test result: FAILED' /tmp/salad-native-tests.log && { echo "native tests failed" >&2; exit 1; }
 need "$(count /tmp/salad-native-tests.log 'test result: ok\. [0-9]+ passed')" 100 "native tests"
-# The browser suite runs with SALAD_BROWSER=1 (scripts/install-tools.sh installs its
-# tools then): 5 of its 6 tests have been seen passing, the sixth not yet in full.
-if [ "${SALAD_BROWSER:-0}" != 1 ]; then
-  echo "native suites passed (SALAD_BROWSER=1 adds the wasm tests in headless Chromium)"
+if [ "${SALAD_BROWSER:-1}" = 0 ]; then
+  echo "native suites passed (SALAD_BROWSER=0: the wasm tests in headless Chromium were not run)"
   exit 0
 fi
 
-# One target folder for native and wasm32 builds: wasm-pack first builds the
-# tests natively, which then reuses the native test build.
 echo "== browser tests (wasm-bindgen-test in headless Chromium, CPU and WebGPU)"
 port=8089
 python3 tests/browser/serve.py $port . &

@@ -46,7 +46,11 @@ impl Split {
     }
 }
 
+/// `name<TAB>content label` per clip, beside the split lists.
+pub const LABELS_FILE: &str = "labels.tsv";
+
 /// A converted clip ready to be written.
+#[derive(Debug, Clone)]
 pub struct BuiltClip {
     pub name: String,
     pub take: String,
@@ -145,7 +149,8 @@ pub fn build_take(clip: &SourceClip) -> Result<Vec<BuiltClip>, String> {
             out.push(BuiltClip {
                 name: if mirrored { format!("M{name}") } else { name.clone() },
                 take: clip.take.clone(),
-                content: clip.label.content(),
+                // A mirrored wave-left-hand is a wave-right-hand.
+                content: if mirrored { mirror_caption(&clip.label.content()) } else { clip.label.content() },
                 features,
                 captions: if mirrored { captions.iter().map(|c| mirror_caption(c)).collect() } else { captions.clone() },
             });
@@ -202,6 +207,9 @@ pub fn build(clips: &[SourceClip], out: &Path, mut progress: impl FnMut(usize, u
             summary.per_split.insert(file, names.len());
         }
     }
+    // Content labels (Bandai Namco's, or `cmu:<description>`) for the label classifier.
+    let labels: String = built.iter().map(|c| format!("{}\t{}\n", c.name, c.content)).collect();
+    std::fs::write(out.join(LABELS_FILE), labels).map_err(|e| format!("{LABELS_FILE}: {e}"))?;
     let norm = Normalizer::fit(&train, 22)?;
     npy::write(&out.join("Mean.npy"), &[norm.dim()], &norm.mean)?;
     npy::write(&out.join("Std.npy"), &[norm.dim()], &norm.std)?;

@@ -41,6 +41,26 @@ pub fn load_normalizer(root: &Path) -> Result<Normalizer, String> {
     Normalizer::new(mean.data, std.data).map_err(|e| format!("{}: {e}", root.display()))
 }
 
+/// The content label of every clip (`labels.tsv`, written by the builder),
+/// by clip name. Span clips (`NAME#start#end`) take their motion's label.
+pub fn load_labels(root: &Path) -> Result<std::collections::HashMap<String, String>, String> {
+    let path = root.join(super::builder::LABELS_FILE);
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e} (rebuild the dataset: salad build-dataset)", path.display()))?;
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .enumerate()
+        .map(|(i, l)| {
+            let (name, label) = l.split_once('\t').ok_or(format!("{}: line {} is not NAME<TAB>LABEL", path.display(), i + 1))?;
+            Ok((name.to_string(), label.trim().to_string()))
+        })
+        .collect()
+}
+
+/// The label of a clip from [`load_labels`]' table.
+pub fn label_of<'a>(labels: &'a std::collections::HashMap<String, String>, clip: &str) -> Option<&'a str> {
+    labels.get(clip.split('#').next().unwrap_or(clip)).map(String::as_str)
+}
+
 /// Load one split (`train`, `val`, `test`, `all`). Clips shorter than
 /// `min_frames` are skipped and listed; a missing or malformed file is an
 /// error naming it.

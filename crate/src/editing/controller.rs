@@ -155,18 +155,27 @@ impl AttentionController for EditController {
 }
 
 /// The controller of plain generation: records the cross maps of the
-/// conditional branch (batch `[uncond, cond]`) for the heat map.
-#[derive(Default)]
+/// conditional branch (batch `[uncond × B, cond × B]`) for the heat maps,
+/// one per generated motion.
 pub struct HeatMap {
-    pub sum: Option<Tensor<2>>,
+    /// [B, T·7, L]: the sum over steps and layers of the head-mean maps.
+    pub sum: Option<Tensor<3>>,
     pub count: usize,
+    rows: usize,
+}
+
+impl HeatMap {
+    /// Records the last `rows` rows of every cross-attention batch.
+    pub fn new(rows: usize) -> Self {
+        HeatMap { sum: None, count: 0, rows }
+    }
 }
 
 impl AttentionController for HeatMap {
     fn attention(&mut self, site: AttnSite, w: Tensor<4>) -> Tensor<4> {
         if site.kind == AttnKind::Cross {
             let n = w.dims()[0];
-            let m = w.clone().narrow(0, n - 1, 1).mean_dim(1).squeeze_dims::<2>(&[0, 1]);
+            let m = w.clone().narrow(0, n - self.rows, self.rows).mean_dim(1).squeeze_dims::<3>(&[1]);
             self.sum = Some(match self.sum.take() {
                 Some(h) => h + m,
                 None => m,

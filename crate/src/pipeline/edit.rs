@@ -86,7 +86,7 @@ impl Salad {
         let t = g.frames / 4;
         let ddim = Ddim::new(self.schedule.clone(), g.steps).map_err(SaladError::Argument)?;
         let uncond = self.text.tokenizer().unconditional();
-        let cond = self.conditioning(vec![uncond.clone(), src.clone(), uncond, tgt.clone()], t)?;
+        let cond = self.conditioning(vec![uncond.clone(), src.clone(), uncond, tgt.clone()], vec![t; 4])?;
         let noise = initial_noise(g.seed, t, self.vae.config.latent_dim, &self.device());
         let ctrl = EditController::new(cross, r.self_attn_fraction, g.steps);
         Ok(EditJob { ddim, cond, guidance: g.guidance, zs: noise.clone(), ze: noise, ctrl, src, tgt, next: 0 })

@@ -75,6 +75,13 @@ impl Salad {
         self.finish(out)
     }
 
+    /// Generate several motions in one batched job (shared steps and guidance);
+    /// each equals its own `generate`, to float rounding.
+    pub fn generate_batch(&self, rs: &[GenerateRequest], progress: &mut dyn Progress) -> Result<Vec<Motion>, SaladError> {
+        let job = self.start_generate_batch(rs)?;
+        self.run(job, progress)?.into_iter().map(|l| self.finish(l)).collect()
+    }
+
     /// Latents to a motion, reading the device synchronously.
     pub fn finish(&self, l: Latents) -> Result<Motion, SaladError> {
         let x = self.vae.decode(l.z)?;

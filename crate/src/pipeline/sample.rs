@@ -60,34 +60,61 @@ pub(crate) fn mean_heat(sum: Option<Tensor<2>>, count: usize, rows: usize, cols:
     sum.map(|h| h / count.max(1) as f64).unwrap_or_else(|| Tensor::zeros([rows, cols], device))
 }
 
-/// Plain generation of one prompt: both guidance branches in one batch.
+/// Plain generation of a batch of prompts (one or more, lengths may differ):
+/// both guidance branches of every prompt in one denoiser batch. Rows shorter
+/// than the longest are padded; the padding is masked out of every attention,
+/// so a motion does not depend on the others of its batch.
 pub struct GenerateJob {
     ddim: Ddim,
     cond: Conditioning,
     guidance: f64,
+    /// [B, T_max, 7, C]
     z: Tensor<4>,
     heat: HeatMap,
-    tokens: Tokens,
+    tokens: Vec<Tokens>,
+    /// Latent frames of each row.
+    frames: Vec<usize>,
     next: usize,
 }
 
 impl Salad {
-    /// Text features of a batch of tokenized prompts, padded to one length.
-    pub(crate) fn conditioning(&self, prompts: Vec<Tokens>, frames: usize) -> Result<Conditioning, SaladError> {
-        let n = prompts.len();
+    /// Text features of a batch of tokenized prompts, padded to one length,
+    /// with each row's latent frame count.
+    pub(crate) fn conditioning(&self, prompts: Vec<Tokens>, frames: Vec<usize>) -> Result<Conditioning, SaladError> {
         let f = self.text.forward(prompts)?;
-        Ok(Conditioning { text_lengths: f.lengths(), text: f.hidden, motion_lengths: vec![frames; n] })
+        Ok(Conditioning { text_lengths: f.lengths(), text: f.hidden, motion_lengths: frames })
     }
 
     /// A checked generation request as a job: tokenized, encoded, noised.
     pub fn start_generate(&self, r: &super::GenerateRequest) -> Result<GenerateJob, SaladError> {
-        self.check(r)?;
-        let tokens = self.text.tokenizer().encode(&r.prompt)?;
-        let t = r.frames / 4;
-        let ddim = Ddim::new(self.schedule.clone(), r.steps).map_err(SaladError::Argument)?;
-        let cond = self.conditioning(vec![self.text.tokenizer().unconditional(), tokens.clone()], t)?;
-        let z = initial_noise(r.seed, t, self.vae.config.latent_dim, &self.device());
-        Ok(GenerateJob { ddim, cond, guidance: r.guidance, z, heat: HeatMap::default(), tokens, next: 0 })
+        self.start_generate_batch(std::slice::from_ref(r))
+    }
+
+    /// Several requests as one batched job. They must share steps and
+    /// guidance (one DDIM schedule for the batch); prompts, lengths and seeds
+    /// may differ, and each motion equals its own single generation.
+    pub fn start_generate_batch(&self, rs: &[super::GenerateRequest]) -> Result<GenerateJob, SaladError> {
+        let first = rs.first().ok_or_else(|| SaladError::Argument("no generation requests".into()))?;
+        for r in rs {
+            self.check(r)?;
+            if r.steps != first.steps || r.guidance != first.guidance {
+                return Err(SaladError::Argument("a batch of generations must share steps and guidance".into()));
+            }
+        }
+        let tokens = rs.iter().map(|r| self.text.tokenizer().encode(&r.prompt)).collect::<Result<Vec<_>, _>>()?;
+        let frames: Vec<usize> = rs.iter().map(|r| r.frames / 4).collect();
+        let t_max = *frames.iter().max().unwrap();
+        let ddim = Ddim::new(self.schedule.clone(), first.steps).map_err(SaladError::Argument)?;
+        let uncond = self.text.tokenizer().unconditional();
+        let prompts = rs.iter().map(|_| uncond.clone()).chain(tokens.iter().cloned()).collect();
+        let cond = self.conditioning(prompts, frames.iter().chain(&frames).copied().collect())?;
+        let (c, device) = (self.vae.config.latent_dim, self.device());
+        let z = rs.iter().zip(&frames).map(|(r, &t)| {
+            let z = initial_noise(r.seed, t, c, &device);
+            if t == t_max { z } else { Tensor::cat(vec![z, Tensor::zeros([1, t_max - t, 7, c], &device)], 1) }
+        });
+        let z = Tensor::cat(z.collect(), 0);
+        Ok(GenerateJob { ddim, cond, guidance: first.guidance, z, heat: HeatMap::new(rs.len()), tokens, frames, next: 0 })
     }
 
     /// Drive a job to the end natively, telling `progress` after every step.
@@ -105,10 +132,10 @@ impl Salad {
 impl Job for GenerateJob {
     fn step(&mut self, s: &Salad) {
         let Some(&step) = self.ddim.timesteps.get(self.next) else { return };
+        let b = self.frames.len();
         let x = Tensor::cat(vec![self.z.clone(), self.z.clone()], 0);
-        let v = s.denoiser.forward(x, &[step, step], &self.cond, &mut self.heat);
-        let mut vs = v.chunk(2, 0);
-        let (vc, vu) = (vs.pop().unwrap(), vs.pop().unwrap());
+        let v = s.denoiser.forward(x, &vec![step; 2 * b], &self.cond, &mut self.heat);
+        let (vu, vc) = (v.clone().narrow(0, 0, b), v.narrow(0, b, b));
         self.z = self.ddim.step(guide(vc, vu, self.guidance), step, self.z.clone());
         self.next += 1;
     }
@@ -122,8 +149,17 @@ impl Job for GenerateJob {
     }
 
     fn latents(self) -> Vec<Latents> {
-        let rows = self.z.dims()[1] * 7;
-        let heat = mean_heat(self.heat.sum, self.heat.count, rows, self.tokens.len(), &self.z.device());
-        vec![Latents { z: self.z, heat, tokens: self.tokens }]
+        let dev = self.z.device();
+        let heat = self.heat.sum.map(|h| h / self.heat.count.max(1) as f64);
+        let mut out = Vec::with_capacity(self.frames.len());
+        for (i, (tokens, &t)) in self.tokens.into_iter().zip(&self.frames).enumerate() {
+            let z = self.z.clone().narrow(0, i, 1).narrow(1, 0, t);
+            let heat = match &heat {
+                Some(h) => h.clone().narrow(0, i, 1).squeeze_dims::<2>(&[0]).narrow(0, 0, t * 7).narrow(1, 0, tokens.len()),
+                None => Tensor::zeros([t * 7, tokens.len()], &dev),
+            };
+            out.push(Latents { z, heat, tokens });
+        }
+        out
     }
 }

@@ -82,7 +82,7 @@ fn parse<T: for<'de> Deserialize<'de>>(v: JsValue, what: &str) -> Result<T, JsVa
     } else {
         &["prompt", "frames", "steps", "guidance", "seed"]
     };
-    for k in js_sys::Object::keys(v.unchecked_ref()).iter().filter_map(|k| k.as_string()) {
+    for k in js_sys::Object::keys(v.unchecked_ref::<js_sys::Object>()).iter().filter_map(|k| k.as_string()) {
         if !allowed.contains(&k.as_str()) {
             return Err(js_error(format!("bad {what} request: unknown field `{k}`, expected one of {}", allowed.join(", "))));
         }

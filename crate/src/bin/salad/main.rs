@@ -13,6 +13,8 @@ mod data_cmd;
 #[cfg(not(target_arch = "wasm32"))]
 mod eval_cmd;
 #[cfg(not(target_arch = "wasm32"))]
+mod evaluate_cmd;
+#[cfg(not(target_arch = "wasm32"))]
 mod gen_cmd;
 #[cfg(not(target_arch = "wasm32"))]
 mod train_cmd;
@@ -47,6 +49,11 @@ enum Command {
     EvalVae(train_cmd::EvalVaeArgs),
     /// Foot skating, floor penetration and jitter of real (and generated) motions of a split.
     EvalPhysics(eval_cmd::PhysicsArgs),
+    /// Train the text-motion retrieval evaluator and label classifier on the training split.
+    TrainEvaluator(evaluate_cmd::TrainEvalArgs),
+    /// R-precision, FID, MM-Dist, Diversity, MultiModality, label accuracy and foot
+    /// skating of real and generated motions of a split, with a guidance ablation.
+    Evaluate(evaluate_cmd::EvaluateArgs),
     /// Train the denoiser on a dataset folder with a trained VAE.
     TrainDenoiser(train_cmd::DenoiserArgs),
     /// Pack trained VAE and denoiser weights (half precision) with the text encoder into a model bundle.
@@ -69,6 +76,8 @@ fn main() -> ExitCode {
         Command::TrainDenoiser(a) => train_cmd::denoiser(a),
         Command::EvalVae(a) => train_cmd::eval_vae(a),
         Command::EvalPhysics(a) => eval_cmd::physics_cmd(a),
+        Command::TrainEvaluator(a) => evaluate_cmd::train_evaluator(a),
+        Command::Evaluate(a) => evaluate_cmd::evaluate(a),
         Command::Bundle(a) => gen_cmd::bundle(a),
         Command::Generate(a) => gen_cmd::generate(a),
         Command::Edit(a) => gen_cmd::edit(a),
