@@ -25,5 +25,8 @@ if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; the
 fi
 chromium --version
 chromedriver --version
-echo "== npm packages (playwright-core; it drives /usr/bin/chromium and downloads no browser)"
-npm install --prefix tests/browser --no-audit --no-fund
+# The page's end-to-end test (SALAD_PAGE_TESTS=1) drives Chromium with playwright-core.
+if [ "${SALAD_PAGE_TESTS:-0}" = 1 ]; then
+  echo "== npm packages (playwright-core; it drives /usr/bin/chromium and downloads no browser)"
+  npm install --prefix tests/browser --no-audit --no-fund
+fi

@@ -266,7 +266,8 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
     let mm = multimodality(&groups, 10, 0);
     let head = "| motions | R-precision top-1 | top-2 | top-3 | FID | MM-Dist | Diversity | label accuracy | foot skating (m/s) |\n|---|---|---|---|---|---|---|---|---|";
     let mut table = vec![head.to_string(), fmt(&format!("real {} (FID: real train vs real {})", a.split, a.split), &real_rows.iter().collect::<Vec<_>>())];
-    table.push(fmt(&format!("generated, w = {} ({} repeats)", a.guidance, gen_rows.len()), &gen_rows.iter().collect::<Vec<_>>()));
+    let reps = if gen_rows.len() == 1 { "1 repeat".to_string() } else { format!("{} repeats", gen_rows.len()) };
+    table.push(fmt(&format!("generated, w = {} ({reps})", a.guidance), &gen_rows.iter().collect::<Vec<_>>()));
     let mut ws: Vec<(&String, &Row)> = by_weight.iter().collect();
     ws.sort_by(|x, y| x.0.parse::<f64>().unwrap().total_cmp(&y.0.parse::<f64>().unwrap()));
     if weights.len() > 1 {
@@ -274,9 +275,14 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
             table.push(fmt(&format!("ablation: w = {w} (1 repeat)"), &[r]));
         }
     }
+    let mm_line = if groups.is_empty() {
+        "MultiModality: not measured (--mm-prompts 0).".to_string()
+    } else {
+        format!("MultiModality (w = {}): {mm:.3} over {} prompts × {} motions.", a.guidance, groups.len(), a.mm_repeats)
+    };
     let text = format!(
-        "{}\n\nMultiModality (w = {}): {mm:.3} over {} prompts × {} motions. {} clips of the {} split, {} DDIM steps, model {}, evaluator {}.\n",
-        table.join("\n"), a.guidance, groups.len(), a.mm_repeats, keep, a.split, a.steps, a.model.display(), a.evaluator.display()
+        "{}\n\n{mm_line} {} clips of the {} split, {} DDIM steps, model {}, evaluator {}.\n",
+        table.join("\n"), keep, a.split, a.steps, a.model.display(), a.evaluator.display()
     );
     println!("{text}");
     write_outputs(&a.out, &text, &serde_json::json!({
