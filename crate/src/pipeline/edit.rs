@@ -130,12 +130,8 @@ impl Job for EditJob {
         self.next += 1;
     }
 
-    fn done(&self) -> usize {
-        self.next
-    }
-
-    fn total(&self) -> usize {
-        self.ddim.timesteps.len()
+    fn schedule(&self) -> (&Ddim, usize) {
+        (&self.ddim, self.next)
     }
 
     fn latents(self) -> Vec<Latents> {

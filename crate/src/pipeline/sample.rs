@@ -44,8 +44,14 @@ pub struct Latents {
 pub trait Job {
     /// Run the next DDIM step (no-op once all are done).
     fn step(&mut self, salad: &Salad);
-    fn done(&self) -> usize;
-    fn total(&self) -> usize;
+    /// The job's DDIM schedule and how many of its steps are done.
+    fn schedule(&self) -> (&Ddim, usize);
+    fn done(&self) -> usize {
+        self.schedule().1
+    }
+    fn total(&self) -> usize {
+        self.schedule().0.timesteps.len()
+    }
     /// The outputs, one per generated motion.
     fn latents(self) -> Vec<Latents>;
 }
@@ -140,12 +146,8 @@ impl Job for GenerateJob {
         self.next += 1;
     }
 
-    fn done(&self) -> usize {
-        self.next
-    }
-
-    fn total(&self) -> usize {
-        self.ddim.timesteps.len()
+    fn schedule(&self) -> (&Ddim, usize) {
+        (&self.ddim, self.next)
     }
 
     fn latents(self) -> Vec<Latents> {

@@ -21,12 +21,8 @@ pub struct PhysicsArgs {
     /// At most this many clips (the first ones of the split).
     #[arg(long, default_value_t = 200)]
     pub max_clips: usize,
-    #[arg(long, default_value_t = 50)]
-    pub steps: usize,
-    #[arg(long, default_value_t = 7.5)]
-    pub guidance: f64,
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub sampling: super::gen_cmd::SamplingArgs,
     /// Write the table as JSON here too.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -58,7 +54,8 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), String> {
         for (i, c) in clips.iter().enumerate() {
             let frames = (c.features.frames().clamp(s.limits.min_frames, s.limits.max_frames) / 4) * 4;
             let prompt = c.captions.first().map(|l| l.caption.clone()).ok_or(format!("{} has no caption", c.name))?;
-            let r = GenerateRequest { prompt, frames, steps: a.steps, guidance: a.guidance, seed: a.seed + i as u64 };
+            let g = &a.sampling;
+            let r = GenerateRequest { prompt, frames, steps: g.steps, guidance: g.guidance, seed: g.seed + i as u64 };
             let m = s.generate(&r, &mut |_: usize, _: usize| true).map_err(|e| format!("{}: {e}", c.name))?;
             gen.push(physics(&m.poses(), &HUMANML3D, fps));
             bar.inc(1);

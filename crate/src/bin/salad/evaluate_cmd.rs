@@ -174,9 +174,8 @@ fn generate(s: &Salad, rs: &[GenerateRequest], batch: usize, bar: &indicatif::Pr
         let reqs: Vec<GenerateRequest> = chunk.iter().map(|&i| rs[i].clone()).collect();
         let ms = s.generate_batch(&reqs, &mut |_: usize, _: usize| true).map_err(|e| e.to_string())?;
         for (&i, m) in chunk.iter().zip(ms) {
-            let f = Features { dim: 263, data: m.features.clone() };
-            feats[i] = s.normalizer.normalize(&f).data;
             joints[i] = m.poses();
+            feats[i] = s.normalizer.normalize(&Features { dim: s.normalizer.dim(), data: m.features }).data;
             bar.inc(1);
         }
     }

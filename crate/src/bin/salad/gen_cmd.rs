@@ -110,6 +110,17 @@ pub fn bundle(a: BundleArgs) -> Result<(), String> {
     Ok(())
 }
 
+/// DDIM steps, guidance weight and seed: shared by every command that generates.
+#[derive(Args)]
+pub struct SamplingArgs {
+    #[arg(long, default_value_t = 50)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 7.5)]
+    pub guidance: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
 #[derive(Args)]
 pub struct GenArgs {
     /// What the motion should show, e.g. "a person waves with the right hand".
@@ -121,12 +132,8 @@ pub struct GenArgs {
     /// Length in frames at 20 fps (a multiple of 4).
     #[arg(long)]
     pub frames: Option<usize>,
-    #[arg(long, default_value_t = 50)]
-    pub steps: usize,
-    #[arg(long, default_value_t = 7.5)]
-    pub guidance: f64,
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub sampling: SamplingArgs,
     /// Model bundle folder.
     #[arg(long, default_value = "web/model")]
     pub model: PathBuf,
@@ -146,7 +153,8 @@ impl GenArgs {
             (None, Some(s)) => return Err(format!("seconds must be a positive number, got {s}")),
             (None, None) => 120,
         };
-        Ok(GenerateRequest { prompt: self.prompt.clone(), frames, steps: self.steps, guidance: self.guidance, seed: self.seed })
+        let SamplingArgs { steps, guidance, seed } = self.sampling;
+        Ok(GenerateRequest { prompt: self.prompt.clone(), frames, steps, guidance, seed })
     }
 }
 
