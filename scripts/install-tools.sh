@@ -21,12 +21,19 @@ command -v wasm-pack >/dev/null || cargo install wasm-pack
 if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; then
   SUDO=""; [ "$(id -u)" = 0 ] || SUDO=sudo
   $SUDO apt-get update
-  $SUDO DEBIAN_FRONTEND=noninteractive apt-get install -y chromium chromium-driver
+  $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y chromium chromium-driver
 fi
 chromium --version
 chromedriver --version
-# The page's end-to-end test (SALAD_PAGE_TESTS=1) drives Chromium with playwright-core.
-if [ "${SALAD_PAGE_TESTS:-0}" = 1 ]; then
+# The npm package's smoke test runs in Node; the page's end-to-end test drives
+# Chromium with playwright-core (SALAD_PAGE_TESTS=0 skips both).
+if [ "${SALAD_PAGE_TESTS:-1}" != 0 ]; then
+  if ! command -v node >/dev/null || ! command -v npm >/dev/null; then
+    SUDO=""; [ "$(id -u)" = 0 ] || SUDO=sudo
+    $SUDO apt-get update
+    $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y nodejs npm
+  fi
+  node --version
   echo "== npm packages (playwright-core; it drives /usr/bin/chromium and downloads no browser)"
-  npm install --prefix tests/browser --no-audit --no-fund
+  npm ci --prefix tests/browser --no-audit --no-fund
 fi

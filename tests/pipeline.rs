@@ -182,3 +182,66 @@ fn bundles_round_trip_and_refuse_damaged_files() {
     assert!(Salad::load_dir(&dir, &device).err().unwrap().to_string().contains("vae.bin"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The denoiser's training loop on three tiny latent clips: the loss falls,
+/// checkpoints resume, and fine-tuning starts from the given weights.
+#[test]
+fn denoiser_training_learns_resumes_and_fine_tunes() {
+    use salad::denoiser::data::LatentClip;
+    use salad::denoiser::train::{train, DenoiserTrainConfig, TrainObserver};
+    use salad::text::cache::{CacheDType, FeatureCache};
+    struct Quiet;
+    impl TrainObserver for Quiet {}
+    let captions = ["", "a person walks forward", "a person jumps"];
+    let cache = FeatureCache::build(&model().text, &captions, CacheDType::F32, 4).unwrap();
+    let clip = |frames: usize, k: usize| LatentClip {
+        frames,
+        // Smooth in time, distinct per body part, channel and clip.
+        mu: (0..frames * 7 * 32).map(|i| (0.3 * (i / 224) as f32 + 0.9 * (i / 32 % 7) as f32 + 0.2 * (i % 32) as f32 + k as f32).sin()).collect(),
+        logvar: vec![-8.0; frames * 7 * 32],
+        captions: vec![captions[1 + k % 2].to_string()],
+    };
+    let clips = vec![clip(10, 0), clip(12, 1), clip(8, 2)];
+    let cfg = DenoiserTrainConfig {
+        denoiser: DenoiserConfig { dropout: 0.0, ..small_config() },
+        batch_size: 3,
+        max_steps: 200,
+        lr: 2e-3,
+        warmup_steps: 1,
+        val_every: 50,
+        log_every: 50,
+        checkpoint_minutes: 0.0,
+        length_buckets: 1,
+        ..DenoiserTrainConfig::default()
+    };
+    let dir = std::env::temp_dir().join(format!("salad-denoiser-train-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    let dev = Device::flex().autodiff();
+    train(&dev, &cfg, &clips, &clips, &cache, &dir, false, &mut Quiet).unwrap();
+    let rows = |d: &std::path::Path| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(d.join("log.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+    };
+    let log = rows(&dir);
+    let train_loss: Vec<f64> = log.iter().filter(|r| r["kind"] == "train").map(|r| r["loss"].as_f64().unwrap()).collect();
+    let val_loss: Vec<f64> = log.iter().filter(|r| r["kind"] == "val").map(|r| r["loss"].as_f64().unwrap()).collect();
+    assert_eq!((train_loss.len(), val_loss.len()), (4, 4));
+    assert!(val_loss[3] < 0.8 * val_loss[0], "validation loss {val_loss:?}");
+    for f in ["checkpoint/model.bpk", "checkpoint/optim.bpk", "checkpoint/state.json", "denoiser.bin"] {
+        assert!(dir.join(f).exists(), "{f}");
+    }
+    // Resume to 210 steps: the log goes on from step 200.
+    train(&dev, &DenoiserTrainConfig { max_steps: 210, ..cfg.clone() }, &clips, &clips, &cache, &dir, true, &mut Quiet).unwrap();
+    let steps: Vec<u64> = rows(&dir).iter().filter_map(|r| r["step"].as_u64()).collect();
+    assert_eq!(*steps.last().unwrap(), 210);
+    // A different architecture refuses to resume.
+    let other = DenoiserTrainConfig { denoiser: DenoiserConfig { ff_dim: 32, ..cfg.denoiser.clone() }, ..cfg.clone() };
+    assert!(train(&dev, &other, &clips, &clips, &cache, &dir, true, &mut Quiet).unwrap_err().contains("differs"));
+    // Fine-tuning at lr 0 writes back the very weights it started from.
+    let init = dir.join("denoiser.bin");
+    let ft = DenoiserTrainConfig { init: Some(init.clone()), lr: 0.0, max_steps: 2, val_every: 0, ..cfg.clone() };
+    train(&dev, &ft, &clips, &clips, &cache, &dir.join("ft"), false, &mut Quiet).unwrap();
+    assert_eq!(std::fs::read(dir.join("ft/denoiser.bin")).unwrap(), std::fs::read(&init).unwrap());
+    let wrong = DenoiserTrainConfig { denoiser: other.denoiser, ..ft.clone() };
+    assert!(train(&dev, &wrong, &clips, &clips, &cache, &dir.join("ft2"), false, &mut Quiet).unwrap_err().contains("differs"));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -2,9 +2,9 @@
 # The project's test command (see README): native unit and integration tests,
 # then the browser tests (wasm in headless Chromium on the CPU and WebGPU
 # backends). SALAD_BROWSER=0 skips the browser tests (scripts/install-tools.sh
-# installs their tools unless it is 0 too). SALAD_PAGE_TESTS=1 adds the npm
-# package's Node smoke test and the page's end-to-end test; SALAD_BENCH=1 (with
-# it) the browser benchmark. SALAD_SLOW=1: also the slow suites.
+# installs their tools unless it is 0 too); then the npm package's Node smoke
+# test and the page's end-to-end test (SALAD_PAGE_TESTS=0 skips those two).
+# SALAD_BENCH=1 adds the browser benchmark.
 # Every runner must report executed tests; one that runs none fails the script.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -43,14 +43,13 @@ SALAD_EXPECT_WEBGPU=1 WASM_BINDGEN_TEST_WEBDRIVER_JSON="$PWD/tests/browser/webdr
   wasm-pack test --headless --chrome --mode no-install crate --no-default-features --test browser 2>&1 | tee /tmp/salad-browser-tests.log
 need "$(count /tmp/salad-browser-tests.log 'test result: ok\. [0-9]+ passed')" 6 "browser tests"
 
-# The npm package's and the page's tests have not yet been seen passing; they
-# run with SALAD_PAGE_TESTS=1 until they have (README, "The browser").
-if [ "${SALAD_PAGE_TESTS:-0}" != 1 ]; then
-  echo "all default suites passed (SALAD_PAGE_TESTS=1 adds the npm and page tests)"
+if [ "${SALAD_PAGE_TESTS:-1}" = 0 ]; then
+  echo "native and browser suites passed (SALAD_PAGE_TESTS=0: the npm and page tests were not run)"
   exit 0
 fi
 
-echo "== page and npm package (dev build)"
+# The dev build shares the browser tests' compiled dependencies.
+echo "== page and npm package (dev build, untrained bundle)"
 SALAD_WASM_PROFILE=--dev SALAD_MODEL=build/model-random bash scripts/build-web.sh
 
 echo "== npm smoke test (Node $(node --version), bundler target)"
@@ -58,7 +57,7 @@ node --experimental-wasm-modules --test tests/npm/ 2>&1 | tee /tmp/salad-npm-tes
 need "$(count /tmp/salad-npm-tests.log '^# pass [0-9]+')" 1 "npm smoke test"
 
 echo "== page end-to-end test (playwright-core, /usr/bin/chromium)"
-[ -d tests/browser/node_modules/playwright-core ] || npm install --prefix tests/browser --no-audit --no-fund
+[ -d tests/browser/node_modules/playwright-core ] || npm ci --prefix tests/browser --no-audit --no-fund
 node --test tests/browser/e2e.test.mjs 2>&1 | tee /tmp/salad-e2e-tests.log
 need "$(count /tmp/salad-e2e-tests.log '^# pass [0-9]+')" 1 "page test"
 echo "screenshot: target/e2e/page.png"

@@ -13,7 +13,7 @@ if (params.get("seed") === "random") { $("randomSeed").checked = true; }
 function settingsToUrl() {
   const p = new URLSearchParams();
   for (const [k, id] of Object.entries(fields)) p.set(k, $(id).value);
-  if (params.has("backend")) p.set("backend", params.get("backend"));
+  for (const k of ["backend", "cpu"]) if (params.has(k)) p.set(k, params.get(k));
   history.replaceState(null, "", "?" + p.toString());
 }
 
@@ -279,4 +279,4 @@ $("share").onclick = async () => { settingsToUrl(); try { await navigator.clipbo
 document.addEventListener("keydown", (e) => { if (e.key === "Enter" && (e.ctrlKey || e.metaKey)) generate(); });
 
 setupViews().catch((e) => status(explain(e), true));
-worker.postMessage({ type: "load", base: new URL("model/", location.href).href, backend: params.get("backend") || "auto" });
+worker.postMessage({ type: "load", base: new URL("model/", location.href).href, backend: params.get("backend") || "auto", cpu: params.get("cpu") || "ndarray" });

@@ -1,5 +1,5 @@
 // The model in a Web Worker, so the page never freezes. Messages in:
-//   {type:"load", base, backend} | {type:"generate", id, request} | {type:"edit", id, request} | {type:"cancel"} | {type:"words", id, prompt}
+//   {type:"load", base, backend, cpu} | {type:"generate", id, request} | {type:"edit", id, request} | {type:"cancel"} | {type:"words", id, prompt}
 // Messages out:
 //   {type:"progress", phase, done, total, file} | {type:"ready", backend, reason, limits, description}
 //   {type:"result", id, motion | source, edited} | {type:"error", id, message, name}
@@ -23,6 +23,7 @@ self.onmessage = async (ev) => {
       await init();
       generator = await Generator.fromUrl(msg.base, {
         backend: msg.backend || "auto",
+        cpu: msg.cpu || "ndarray",
         onProgress: (p) => post({ type: "progress", ...p }),
       });
       post({ type: "ready", backend: generator.backend, reason: generator.backendReason, limits: generator.limits });

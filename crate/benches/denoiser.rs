@@ -1,6 +1,6 @@
 //! Native speed of the denoiser and of a whole generation (criterion).
 //!
-//! `cargo bench -p salad --bench denoiser` — forward passes at both presets
+//! `cargo bench -p salad --bench denoiser` — forward passes at the three presets
 //! on both CPU backends, batch 2 (the two guidance branches) of 49 × 7 latent
 //! tokens (196 frames) and of 16 × 7 (64 frames); then, when a bundle is at
 //! `$SALAD_BENCH_MODEL` (default `build/model-random`), a 196-frame 50-step
@@ -23,7 +23,7 @@ fn devices() -> Vec<(&'static str, Device)> {
 fn forward(c: &mut Criterion) {
     let mut g = c.benchmark_group("denoiser_forward");
     g.sample_size(10).measurement_time(Duration::from_secs(4));
-    for (preset, cfg) in [("paper", DenoiserConfig::paper()), ("web", DenoiserConfig::web())] {
+    for (preset, cfg) in [("paper", DenoiserConfig::paper()), ("web", DenoiserConfig::web()), ("small", DenoiserConfig::small())] {
         for (backend, dev) in devices() {
             let net = cfg.init(&dev).expect("preset");
             for frames in [49, 16] {

@@ -41,8 +41,13 @@ pub fn unpack<'a, C: DeserializeOwned>(magic: &[u8; 8], version: u32, bytes: &'a
 
 /// A model's parameters as safetensors bytes, floats cast to `dtype`
 /// (`F32` for training runs, `F16` for the shipped weights: half the bytes).
+/// The same parameters give the same bytes: burn's three default metadata
+/// entries come out in a random (HashMap) order, so there is one entry instead.
 pub fn params_to_bytes<M: burn_store::ModuleSnapshot>(model: &M, dtype: burn::tensor::DType) -> Result<Vec<u8>, String> {
-    let mut store = burn_store::SafetensorsStore::from_bytes(None).with_to_adapter(burn_store::FloatCastAdapter::to(dtype));
+    let mut store = burn_store::SafetensorsStore::from_bytes(None)
+        .clear_metadata()
+        .metadata("producer", concat!("salad-web ", env!("CARGO_PKG_VERSION"), " (burn-store)"))
+        .with_to_adapter(burn_store::FloatCastAdapter::to(dtype));
     model.save_into(&mut store).map_err(|e| e.to_string())?;
     store.get_bytes().map_err(|e| e.to_string())
 }

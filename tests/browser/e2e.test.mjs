@@ -31,6 +31,8 @@ test("the page generates, edits, draws and downloads", { timeout: 600_000 }, asy
     const page = await browser.newPage({ viewport: { width: 1280, height: 900 }, acceptDownloads: true });
     page.on("pageerror", (e) => errors.push(e.message));
     page.on("console", (m) => { if (m.type() === "error") errors.push(m.text()); });
+    // The console's 404 line names no file: say which.
+    page.on("response", (r) => { if (r.status() >= 400) errors.push(`${r.status()} ${r.url()}`); });
     await page.goto(server.url + "?steps=4&seconds=2&seed=5");
     await page.waitForFunction(() => document.getElementById("backend").textContent.startsWith("backend:"), null, { timeout: 300_000 });
     const backend = await page.textContent("#backend");
@@ -68,7 +70,7 @@ test("the page generates, edits, draws and downloads", { timeout: 600_000 }, asy
     assert.equal(bvh.frames, 40);
     assert.ok(Math.abs(bvh.ft - 0.05) < 1e-6);
     await page.screenshot({ path: join(out, "page.png") });
-    assert.deepEqual(errors.filter((e) => !/favicon/.test(e)), [], "no errors in the console");
+    assert.deepEqual(errors, [], "no errors in the console");
   } finally {
     await browser.close();
     server.close();

@@ -38,6 +38,10 @@ pub struct DenoiserTrainConfig {
     pub log_every: usize,
     /// Batches are drawn from this many equal-sized length buckets.
     pub length_buckets: usize,
+    /// A fresh run starts from these weights (new optimizer and schedule):
+    /// fine-tuning, e.g. after the VAE beneath it was fine-tuned.
+    #[serde(default)]
+    pub init: Option<std::path::PathBuf>,
 }
 
 impl Default for DenoiserTrainConfig {
@@ -57,6 +61,7 @@ impl Default for DenoiserTrainConfig {
             val_every: 1000,
             log_every: 50,
             length_buckets: 8,
+            init: None,
         }
     }
 }
@@ -155,7 +160,18 @@ pub fn train(device: &Device, cfg: &DenoiserTrainConfig, train: &[LatentClip], v
         None => {
             device.seed(cfg.seed);
             let rng = RngState::of(&ChaCha8Rng::seed_from_u64(cfg.seed));
-            (cfg.denoiser.init(device)?, cfg.optimizer(), State { step: 0, rng, denoiser: cfg.denoiser.clone(), best_val: None, elapsed_s: 0.0 })
+            let model = match &cfg.init {
+                Some(path) => {
+                    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+                    let (m, c) = Denoiser::load_bytes(&bytes, device).map_err(|e| format!("{}: {e}", path.display()))?;
+                    if c != cfg.denoiser {
+                        return Err(format!("{}: its denoiser config {c:?} differs from the requested {:?}", path.display(), cfg.denoiser));
+                    }
+                    m
+                }
+                None => cfg.denoiser.init(device)?,
+            };
+            (model, cfg.optimizer(), State { step: 0, rng, denoiser: cfg.denoiser.clone(), best_val: None, elapsed_s: 0.0 })
         }
     };
     device.seed(cfg.seed ^ state.step as u64);

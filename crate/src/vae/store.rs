@@ -69,6 +69,12 @@ mod tests {
         let after = to_vec(loaded.decode(z).unwrap());
         // Bit for bit.
         assert!(before.iter().zip(&after).all(|(a, b)| a.to_bits() == b.to_bits()));
+        // And the file itself: the same weights, the same bytes (checksums in
+        // bundles, reproducible training runs).
+        for dtype in [DType::F32, DType::F16] {
+            let first = vae.to_bytes_as(dtype).unwrap();
+            assert!((0..4).all(|_| loaded.to_bytes_as(dtype).unwrap() == first), "{dtype:?} files differ");
+        }
     }
 
     #[test]

@@ -57,6 +57,9 @@ pub struct TrainConfig {
     pub val_max_clips: Option<usize>,
     /// Averaging interval of the training curve in the log.
     pub log_every: usize,
+    /// A fresh run starts from these weights ([`Vae::load_weights`]) with a
+    /// new optimizer and schedule: fine-tuning a trained VAE.
+    pub init: Option<PathBuf>,
 }
 
 impl Default for TrainConfig {
@@ -79,6 +82,7 @@ impl Default for TrainConfig {
             val_every: 2000,
             val_max_clips: None,
             log_every: 50,
+            init: None,
         }
     }
 }
@@ -254,7 +258,21 @@ pub fn train_on(
         }
         None => {
             device.seed(cfg.seed);
-            let model = Vae::new(&cfg.vae, device).map_err(|e| e.to_string())?;
+            let model = match &cfg.init {
+                Some(path) => {
+                    let m = Vae::load_weights(path, device).map_err(|e| e.to_string())?;
+                    if m.config != cfg.vae {
+                        return Err(format!(
+                            "{}: its VAE config {:?} differs from the requested {:?}",
+                            path.display(),
+                            m.config,
+                            cfg.vae
+                        ));
+                    }
+                    m
+                }
+                None => Vae::new(&cfg.vae, device).map_err(|e| e.to_string())?,
+            };
             let rng = RngState::of(&ChaCha8Rng::seed_from_u64(cfg.seed));
             let state = TrainState {
                 step: 0,

@@ -188,6 +188,18 @@ fn train_writes_checkpoints_logs_weights_and_resumes() {
     let mut other = cfg6.clone();
     other.vae = VaeConfig { latent_dim: 16, ..cfg6.vae.clone() };
     assert!(train_on(&dev, &other, &train, &val, &norm, &dir, true).unwrap_err().contains("differs"));
+    // Fine-tuning starts from the given weights: at lr 0 they come out unchanged
+    // (a random start would not).
+    let ft = dir.join("ft");
+    let init = dir.join("vae.bin");
+    let cfg_ft = TrainConfig { init: Some(init.clone()), lr: 0.0, max_steps: 2, val_every: 0, ..cfg.clone() };
+    let report = train_on(&dev, &cfg_ft, &train, &val, &norm, &ft, false).unwrap();
+    assert_eq!((report.steps, report.resumed_from), (2, None));
+    assert_eq!(std::fs::read(ft.join("vae.bin")).unwrap(), std::fs::read(&init).unwrap());
+    let bad = TrainConfig { vae: VaeConfig { latent_dim: 16, ..cfg.vae.clone() }, ..cfg_ft.clone() };
+    assert!(train_on(&dev, &bad, &train, &val, &norm, &dir.join("ft2"), false).unwrap_err().contains("differs"));
+    let missing = TrainConfig { init: Some(dir.join("nope.bin")), ..cfg_ft };
+    assert!(train_on(&dev, &missing, &train, &val, &norm, &dir.join("ft3"), false).unwrap_err().contains("nope.bin"));
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -1,8 +1,12 @@
-//! Evaluation commands that need no learned evaluator.
+//! `eval-vae` (the VAE's reconstructions) and `eval-physics` (foot skating,
+//! penetration, jitter of real and generated motion).
 
 use clap::Args;
 use salad::data::loader::load_split;
+use salad::evaluation::metrics::fid;
 use salad::evaluation::physics::{mean, physics, PhysicsStats};
+use salad::evaluation::train::embed_motions;
+use salad::evaluation::Evaluator;
 use salad::motion::recover_from_ric;
 use salad::pipeline::{GenerateRequest, Salad};
 use salad::HUMANML3D;
@@ -67,6 +71,69 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), String> {
         json["model"] = serde_json::json!(dir.display().to_string());
     }
     println!("{}", table.join("\n"));
+    if let Some(p) = &a.out {
+        std::fs::write(p, serde_json::to_vec_pretty(&json).unwrap()).map_err(|e| format!("{}: {e}", p.display()))?;
+    }
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct EvalVaeArgs {
+    #[arg(long, default_value = "data/mocap")]
+    pub dataset: PathBuf,
+    #[arg(long, default_value = "runs/vae-web/vae_best.bin")]
+    pub vae: PathBuf,
+    /// train, val or test.
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// The evaluator whose motion codes give the reconstruction FID; "none" skips it.
+    #[arg(long, default_value = "weights/evaluator.bin")]
+    pub evaluator: PathBuf,
+    /// Write the numbers as JSON here too.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// A VAE's reconstructions of one split (posterior mean, whole clips):
+/// MPJPE (root-aligned, mm), FID between the real and the reconstructed
+/// motions' evaluator codes (beside the real train-vs-split floor), and the
+/// foot skating of both.
+pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
+    let device = burn::tensor::Device::flex();
+    let vae = salad::vae::Vae::load_weights(&a.vae, &device).map_err(|e| e.to_string())?;
+    let evaluator = match a.evaluator.as_os_str() == "none" {
+        true => None,
+        false => {
+            let bytes = std::fs::read(&a.evaluator).map_err(|e| format!("{}: {e} (train one: salad train-evaluator; or --evaluator none)", a.evaluator.display()))?;
+            Some(Evaluator::load_bytes(&bytes, &device)?)
+        }
+    };
+    let data = load_split(&a.dataset, &a.split, 4)?;
+    let clips: Vec<&salad::motion::Features> = data.clips.iter().map(|c| &c.features).collect();
+    let stats = salad::vae::validate(&vae, &clips, &data.normalizer, &salad::vae::LossWeights::default())?;
+    println!("{} split: {} clips, {} frames, reconstruction MPJPE {:.1} mm", a.split, stats.clips, stats.frames, stats.mpjpe_mm);
+    let recon: Vec<salad::motion::Features> =
+        clips.iter().map(|c| salad::vae::reconstruct(&vae, c, &data.normalizer).map_err(|e| e.to_string())).collect::<Result<_, _>>()?;
+    let skating = |m: &[&salad::motion::Features]| mean(&m.iter().map(|f| physics(&recover_from_ric(f, 22), &HUMANML3D, 20.0)).collect::<Vec<_>>());
+    let (real_phys, recon_phys) = (skating(&clips), skating(&recon.iter().collect::<Vec<_>>()));
+    println!("foot skating: real {:.3} m/s, reconstructed {:.3} m/s", real_phys.skating_m_s, recon_phys.skating_m_s);
+    let mut json = serde_json::json!({ "vae": a.vae.display().to_string(), "split": a.split, "clips": stats.clips, "mpjpe_mm": stats.mpjpe_mm,
+        "skating_real_m_s": real_phys.skating_m_s, "skating_reconstructed_m_s": recon_phys.skating_m_s });
+    if let Some((e, ecfg)) = &evaluator {
+        // The evaluator reads clips of at least 40 frames, normalised by the dataset's statistics.
+        let long: Vec<usize> = (0..clips.len()).filter(|&i| recon[i].frames() >= 40).collect();
+        let norm = |f: &salad::motion::Features| data.normalizer.normalize(f).data;
+        let codes = |fs: Vec<Vec<f32>>| embed_motions(e, &fs.iter().map(Vec::as_slice).collect::<Vec<_>>(), ecfg.feature_dim, &device);
+        let real = codes(long.iter().map(|&i| norm(&salad::motion::Features { dim: clips[i].dim, data: clips[i].data[..recon[i].data.len()].to_vec() })).collect());
+        let rec = codes(long.iter().map(|&i| norm(&recon[i])).collect());
+        let train = load_split(&a.dataset, "train", 40)?;
+        let floor = codes(train.clips.iter().map(|c| norm(&c.features)).collect());
+        let (f, floor) = (fid(&real, &rec)?, fid(&floor, &real)?);
+        println!("reconstruction FID {f:.4} over {} clips (real train vs real {}: {floor:.4})", long.len(), a.split);
+        json["fid"] = serde_json::json!(f);
+        json["fid_floor_train_vs_split"] = serde_json::json!(floor);
+        json["evaluator"] = serde_json::json!(a.evaluator.display().to_string());
+    }
     if let Some(p) = &a.out {
         std::fs::write(p, serde_json::to_vec_pretty(&json).unwrap()).map_err(|e| format!("{}: {e}", p.display()))?;
     }

@@ -46,7 +46,7 @@ enum Command {
     /// Train the VAE on a dataset folder.
     TrainVae(train_cmd::VaeArgs),
     /// Reconstruction MPJPE of a trained VAE on a split of a dataset folder.
-    EvalVae(train_cmd::EvalVaeArgs),
+    EvalVae(eval_cmd::EvalVaeArgs),
     /// Foot skating, floor penetration and jitter of real (and generated) motions of a split.
     EvalPhysics(eval_cmd::PhysicsArgs),
     /// Train the text-motion retrieval evaluator and label classifier on the training split.
@@ -74,7 +74,7 @@ fn main() -> ExitCode {
         Command::InitModel(a) => gen_cmd::init(a),
         Command::TrainVae(a) => train_cmd::vae(a),
         Command::TrainDenoiser(a) => train_cmd::denoiser(a),
-        Command::EvalVae(a) => train_cmd::eval_vae(a),
+        Command::EvalVae(a) => eval_cmd::eval_vae(a),
         Command::EvalPhysics(a) => eval_cmd::physics_cmd(a),
         Command::TrainEvaluator(a) => evaluate_cmd::train_evaluator(a),
         Command::Evaluate(a) => evaluate_cmd::evaluate(a),

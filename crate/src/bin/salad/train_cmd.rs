@@ -42,6 +42,9 @@ pub struct VaeArgs {
     /// Continue from the run folder's last checkpoint.
     #[arg(long)]
     pub resume: bool,
+    /// Start a fresh run from these VAE weights (fine-tuning: new optimizer and schedule).
+    #[arg(long, conflicts_with = "resume")]
+    pub init: Option<PathBuf>,
 }
 
 pub fn vae(a: VaeArgs) -> Result<(), String> {
@@ -63,6 +66,7 @@ pub fn vae(a: VaeArgs) -> Result<(), String> {
         checkpoint_minutes: a.checkpoint_minutes,
         val_every: a.val_every,
         val_max_clips: Some(a.val_clips),
+        init: a.init,
         ..TrainConfig::default()
     };
     let feats = |d: &salad::data::loader::Dataset| d.clips.iter().map(|c| c.features.clone()).collect::<Vec<_>>();
@@ -104,6 +108,9 @@ pub struct DenoiserArgs {
     pub seed: u64,
     #[arg(long)]
     pub resume: bool,
+    /// Start a fresh run from these denoiser weights (fine-tuning: new optimizer and schedule).
+    #[arg(long, conflicts_with = "resume")]
+    pub init: Option<PathBuf>,
     /// Also write a model bundle (what the page and `generate` load) here at the end.
     #[arg(long)]
     pub bundle: Option<PathBuf>,
@@ -205,6 +212,7 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
         warmup_steps: a.warmup,
         checkpoint_minutes: a.checkpoint_minutes,
         val_every: a.val_every,
+        init: a.init.clone(),
         ..DenoiserTrainConfig::default()
     };
     std::fs::write(a.out.join("train_config.json"), serde_json::to_vec_pretty(&cfg).unwrap()).map_err(|e| e.to_string())?;
@@ -226,27 +234,5 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
             description: format!("{} preset, denoiser {} steps on {}", a.preset, a.steps, a.dataset.display()),
         })?;
     }
-    Ok(())
-}
-
-#[derive(Args)]
-pub struct EvalVaeArgs {
-    #[arg(long, default_value = "data/mocap")]
-    pub dataset: PathBuf,
-    #[arg(long, default_value = "runs/vae-web/vae_best.bin")]
-    pub vae: PathBuf,
-    /// train, val or test.
-    #[arg(long, default_value = "test")]
-    pub split: String,
-}
-
-/// Reconstruction MPJPE (root-aligned, mm) of a VAE on one split.
-pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
-    let device = burn::tensor::Device::flex();
-    let vae = salad::vae::Vae::load_weights(&a.vae, &device).map_err(|e| e.to_string())?;
-    let data = load_split(&a.dataset, &a.split, 4)?;
-    let clips: Vec<&salad::motion::Features> = data.clips.iter().map(|c| &c.features).collect();
-    let stats = salad::vae::validate(&vae, &clips, &data.normalizer, &salad::vae::LossWeights::default())?;
-    println!("{} split: {} clips, {} frames, reconstruction MPJPE {:.1} mm", a.split, stats.clips, stats.frames, stats.mpjpe_mm);
     Ok(())
 }
