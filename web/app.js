@@ -4,7 +4,7 @@ import init, { Renderer, toBvh, toJson } from "./pkg/salad.js";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
-const state = { source: null, edited: null, playing: true, t: 0, speed: 1, last: performance.now(), busy: false, ready: false, nextId: 1, pending: new Map() };
+const state = { source: null, edited: null, playing: true, t: 0, speed: 1, last: performance.now(), dirty: true, busy: false, ready: false, nextId: 1, pending: new Map() };
 
 // ---- settings <-> URL
 const fields = { prompt: "prompt", seconds: "seconds", steps: "steps", guidance: "guidance", seed: "seed" };
@@ -90,22 +90,29 @@ async function setupViews() {
       const dx = e.clientX - drag[0], dy = e.clientY - drag[1];
       drag = [e.clientX, e.clientY];
       for (const v of views) v.r && v.r.orbit(-dx * 0.01, dy * 0.01);
+      state.dirty = true;
     });
-    canvas.addEventListener("wheel", (e) => { e.preventDefault(); for (const v of views) v.r && v.r.zoom(Math.sign(e.deltaY)); }, { passive: false });
+    canvas.addEventListener("wheel", (e) => { e.preventDefault(); for (const v of views) v.r && v.r.zoom(Math.sign(e.deltaY)); state.dirty = true; }, { passive: false });
     return { canvas, r, heat: $("heat" + k), word: $("heatWord" + k), motion: null };
   });
   for (const v of views) v.word.addEventListener("change", () => drawHeat(v));
   requestAnimationFrame(frame);
 }
 
+// True when the canvas had to change size (and so must be drawn again).
 function resize(canvas) {
   const dpr = Math.min(window.devicePixelRatio || 1, 2);
   const w = Math.round(canvas.clientWidth * dpr), h = Math.round(canvas.clientHeight * dpr);
-  if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; }
+  if (canvas.width === w && canvas.height === h) return false;
+  canvas.width = w; canvas.height = h;
+  return true;
 }
 
 function frames() { return state.source ? state.source.frames : 0; }
 
+// Draws only when something changed (playback, camera, scrub, size, a new
+// motion): a still scene costs nothing, and on a CPU-only machine software
+// WebGL would otherwise take the cores the model's worker needs.
 function frame(now) {
   const dt = (now - state.last) / 1000;
   state.last = now;
@@ -113,14 +120,18 @@ function frame(now) {
   if (n && state.playing) {
     state.t = (state.t + dt * 20 * state.speed) % n;
     $("scrub").value = state.t;
+    state.dirty = true;
   }
-  $("time").textContent = (state.t / 20).toFixed(1) + " s";
-  for (const v of views) {
-    if (!v.r || v.canvas.offsetParent === null) continue;
-    resize(v.canvas);
-    v.r.setFrame(state.t);
-    try { v.r.draw(); } catch (e) { console.error(e); }
-    drawHeat(v);
+  const shown = views.filter((v) => v.r && v.canvas.offsetParent !== null);
+  for (const v of shown) if (resize(v.canvas)) state.dirty = true;
+  if (state.dirty) {
+    state.dirty = false;
+    $("time").textContent = (state.t / 20).toFixed(1) + " s";
+    for (const v of shown) {
+      v.r.setFrame(state.t);
+      try { v.r.draw(); } catch (e) { console.error(e); }
+      drawHeat(v);
+    }
   }
   requestAnimationFrame(frame);
 }
@@ -168,6 +179,7 @@ function show(source, edited) {
   $("views").className = edited ? "" : "single";
   $("scrub").max = Math.max(0, source.frames - 1);
   state.t = 0;
+  state.dirty = true;
   $("dlBvh").disabled = $("dlJson").disabled = false;
   $("dlEditBvh").disabled = $("dlEditJson").disabled = !edited;
   $("editBtn").disabled = false;
@@ -266,7 +278,7 @@ $("generate").onclick = generate;
 $("editBtn").onclick = edit;
 $("cancel").onclick = () => worker.postMessage({ type: "cancel" });
 $("play").onclick = () => { state.playing = !state.playing; $("play").textContent = state.playing ? "Pause" : "Play"; };
-$("scrub").oninput = () => { state.t = Number($("scrub").value); };
+$("scrub").oninput = () => { state.t = Number($("scrub").value); state.dirty = true; };
 $("speed").onchange = () => { state.speed = Number($("speed").value); };
 $("editKind").onchange = () => { for (const d of document.querySelectorAll(".edit-kind")) d.hidden = d.dataset.kind !== $("editKind").value; };
 $("reweightScale").oninput = () => { $("reweightScaleOut").textContent = $("reweightScale").value; };
