@@ -110,14 +110,20 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
     };
     let data = load_split(&a.dataset, &a.split, 4)?;
     let clips: Vec<&salad::motion::Features> = data.clips.iter().map(|c| &c.features).collect();
-    let stats = salad::vae::validate(&vae, &clips, &data.normalizer, &salad::vae::LossWeights::default())?;
-    println!("{} split: {} clips, {} frames, reconstruction MPJPE {:.1} mm", a.split, stats.clips, stats.frames, stats.mpjpe_mm);
+    // Each clip is reconstructed once; MPJPE weights every pose equally (as `vae::validate`).
     let recon: Vec<salad::motion::Features> =
         clips.iter().map(|c| salad::vae::reconstruct(&vae, c, &data.normalizer).map_err(|e| e.to_string())).collect::<Result<_, _>>()?;
+    let (mut err, mut poses) = (0.0, 0);
+    for (c, r) in clips.iter().zip(&recon) {
+        let (e, p) = salad::vae::eval::mpjpe_mm(r, c, 22);
+        (err, poses) = (err + e * p as f64, poses + p);
+    }
+    let mpjpe_mm = err / poses.max(1) as f64;
+    println!("{} split: {} clips, {poses} frames, reconstruction MPJPE {mpjpe_mm:.1} mm", a.split, clips.len());
     let skating = |m: &[&salad::motion::Features]| mean(&m.iter().map(|f| physics(&recover_from_ric(f, 22), &HUMANML3D, 20.0)).collect::<Vec<_>>());
     let (real_phys, recon_phys) = (skating(&clips), skating(&recon.iter().collect::<Vec<_>>()));
     println!("foot skating: real {:.3} m/s, reconstructed {:.3} m/s", real_phys.skating_m_s, recon_phys.skating_m_s);
-    let mut json = serde_json::json!({ "vae": a.vae.display().to_string(), "split": a.split, "clips": stats.clips, "mpjpe_mm": stats.mpjpe_mm,
+    let mut json = serde_json::json!({ "vae": a.vae.display().to_string(), "split": a.split, "clips": clips.len(), "mpjpe_mm": mpjpe_mm,
         "skating_real_m_s": real_phys.skating_m_s, "skating_reconstructed_m_s": recon_phys.skating_m_s });
     if let Some((e, ecfg)) = &evaluator {
         // The evaluator reads clips of at least 40 frames, normalised by the dataset's statistics.
