@@ -33,7 +33,7 @@ fn model() -> &'static Salad {
         let vae = Vae::new(&VaeConfig::web(), &device).unwrap();
         let denoiser = small_config().init(&device).unwrap();
         let normalizer = Normalizer::new(vec![0.0; 263], vec![1.0; 263]).unwrap();
-        Salad { vae, denoiser, text, normalizer, schedule: NoiseSchedule::salad(), limits: Limits::default() }
+        Salad { vae, denoiser, text, normalizer, schedule: NoiseSchedule::salad(), limits: Limits::default(), foot_lock: true }
     })
 }
 
@@ -58,6 +58,50 @@ fn same_seed_same_motion_and_shapes() {
     assert_eq!(a.attention.data.len(), 7 * 10 * 4);
     let c = m.generate(&GenerateRequest { seed: 12, ..req("a person walks forward") }, &mut none()).unwrap();
     assert_ne!(a.joints, c.joints, "another seed gives another motion");
+}
+
+/// Mean horizontal step of the four foot joints (HumanML3D 7, 10, 8, 11) per frame.
+fn foot_steps(m: &salad::pipeline::Motion) -> Vec<f32> {
+    let at = |t: usize, j: usize, k: usize| m.joints[(t * 22 + j) * 3 + k];
+    (1..m.frames)
+        .map(|t| {
+            let d = |k| [7, 10, 8, 11].iter().map(|&j| at(t, j, k) - at(t - 1, j, k)).sum::<f32>() / 4.0;
+            (d(0).powi(2) + d(2).powi(2)).sqrt()
+        })
+        .collect()
+}
+
+#[test]
+fn the_foot_lock_holds_planted_feet_and_keeps_the_poses() {
+    let base = model();
+    // Contact labels decode near 1 (planted) with these statistics, so the lock engages everywhere.
+    let (mut mean, mut std) = (vec![0.0; 263], vec![1.0; 263]);
+    mean[259..263].fill(1.0);
+    std[259..263].fill(0.01);
+    let s = Salad {
+        vae: base.vae.clone(),
+        denoiser: base.denoiser.clone(),
+        text: base.text.clone(),
+        normalizer: Normalizer::new(mean, std).unwrap(),
+        schedule: NoiseSchedule::salad(),
+        limits: Limits::default(),
+        foot_lock: false,
+    };
+    let raw = s.generate(&req("a person walks forward"), &mut none()).unwrap();
+    let locked = Salad { foot_lock: true, ..s }.generate(&req("a person walks forward"), &mut none()).unwrap();
+    assert!(raw.features.chunks(263).all(|r| r[259..263].iter().all(|&c| c > 0.7)), "the fixture's feet are planted");
+    // Random weights slide the feet by frame-to-frame noise, which the lock's
+    // temporal smoothing (σ = 1 frame) cancels only in part; the exact lock of
+    // a steady slide is tested in motion::foot_lock.
+    let total = |m| foot_steps(m).iter().sum::<f32>();
+    assert!(total(&raw) > 1e-2, "random weights slide the feet");
+    assert!(total(&locked) < 0.8 * total(&raw), "planted feet slide less: {} against {}", total(&locked), total(&raw));
+    // Only the root's horizontal velocity and the local velocities change.
+    for (t, (a, b)) in raw.features.chunks(263).zip(locked.features.chunks(263)).enumerate() {
+        for k in (0..263).filter(|&k| !(1..3).contains(&k) && !(193..259).contains(&k)) {
+            assert_eq!(a[k], b[k], "feature {k} of frame {t}");
+        }
+    }
 }
 
 fn max_diff(a: &[f32], b: &[f32]) -> f32 {

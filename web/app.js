@@ -10,9 +10,11 @@ const state = { source: null, edited: null, playing: true, t: 0, speed: 1, last:
 const fields = { prompt: "prompt", seconds: "seconds", steps: "steps", guidance: "guidance", seed: "seed" };
 for (const [k, id] of Object.entries(fields)) if (params.has(k)) $(id).value = params.get(k);
 if (params.get("seed") === "random") { $("randomSeed").checked = true; }
+if (params.get("footLock") === "0") { $("footLock").checked = false; }
 function settingsToUrl() {
   const p = new URLSearchParams();
   for (const [k, id] of Object.entries(fields)) p.set(k, $(id).value);
+  if (!$("footLock").checked) p.set("footLock", "0");
   for (const k of ["backend", "cpu"]) if (params.has(k)) p.set(k, params.get(k));
   history.replaceState(null, "", "?" + p.toString());
 }
@@ -190,7 +192,7 @@ function request() {
   if ($("randomSeed").checked) $("seed").value = Math.floor(Math.random() * 2 ** 31);
   const seconds = Number($("seconds").value);
   const frames = Math.round((seconds * 20) / 4) * 4;
-  return { prompt: $("prompt").value.trim(), frames, steps: Number($("steps").value), guidance: Number($("guidance").value), seed: Number($("seed").value) };
+  return { prompt: $("prompt").value.trim(), frames, steps: Number($("steps").value), guidance: Number($("guidance").value), seed: Number($("seed").value), foot_lock: $("footLock").checked };
 }
 
 function setBusy(b) {

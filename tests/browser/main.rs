@@ -93,12 +93,17 @@ fn message(e: &JsValue) -> String {
 async fn parity(g: &Generator, tol: f32) {
     let fx = fetch_json(&format!("{BASE}target/browser-fixture/reference.json")).await;
     let req = get(&fx, "request");
-    let m = run(g.generate(req, JsValue::UNDEFINED)).await.expect("generate");
+    let m = run(g.generate(req.clone(), JsValue::UNDEFINED)).await.expect("generate");
     let want = get(&fx, "generate");
     let dj = max_diff(&floats(&m, "joints"), &floats(&want, "joints"));
     let df = max_diff(&floats(&m, "features"), &floats(&want, "features"));
     let da = max_diff(&floats(&get(&m, "attention"), "data"), &floats(&get(&want, "attention"), "data"));
     assert!(dj < tol && df < tol && da < tol, "generate differs from native: joints {dj}, features {df}, attention {da}");
+    // The same request with the foot lock off.
+    let _ = Reflect::set(&req, &JsValue::from_str("foot_lock"), &JsValue::FALSE);
+    let raw = run(g.generate(req, JsValue::UNDEFINED)).await.expect("generate without the foot lock");
+    let dr = max_diff(&floats(&raw, "joints"), &floats(&get(&fx, "generate_no_foot_lock"), "joints"));
+    assert!(dr < tol, "generate without the foot lock differs from native: joints {dr}");
     let er = get(&fx, "edit");
     // The native EditRequest flattens the source request; the wasm API takes the same shape.
     let r = run(g.edit(er, JsValue::UNDEFINED)).await.expect("edit");

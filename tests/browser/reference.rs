@@ -22,11 +22,14 @@ fn write_browser_reference() {
     );
     #[allow(deprecated)]
     let dev = burn::tensor::Device::ndarray();
-    let s = Salad::load_dir(&dir, &dev).expect("bundle loads");
+    let mut s = Salad::load_dir(&dir, &dev).expect("bundle loads");
     let req = GenerateRequest { prompt: "a person walks forward and waves".into(), frames: 40, steps: 4, guidance: 7.5, seed: 7 };
     let m = s.generate(&req, &mut |_: usize, _: usize| true).expect("generate");
     let er = EditRequest { source: req.clone(), edit: Edit::Mirror { mode: "upper".into() }, self_attn_fraction: 0.2 };
     let (src, ed) = s.edit(&er, &mut |_: usize, _: usize| true).expect("edit");
+    s.foot_lock = false;
+    let raw = s.generate(&req, &mut |_: usize, _: usize| true).expect("generate without the foot lock");
+    s.foot_lock = true;
     // The served (f16) text encoder's full hidden states for the numpy fixture's sentences.
     let fx: serde_json::Value = serde_json::from_slice(&std::fs::read(root.join("tests/fixtures/text/minilm_reference.json")).unwrap()).unwrap();
     let text: Vec<serde_json::Value> = fx["sentences"]
@@ -48,6 +51,7 @@ fn write_browser_reference() {
         "request": req,
         "edit": er,
         "generate": m,
+        "generate_no_foot_lock": raw,
         "edit_source": src,
         "edit_edited": ed,
         "text": text,

@@ -2,10 +2,12 @@
 //! 263-dimensional features, and SALAD's joint-wise split of them.
 
 pub mod features;
+pub mod foot_lock;
 pub mod joint_split;
 pub mod kinematics;
 pub mod normalize;
 pub mod quat;
 
+pub use foot_lock::lock_feet;
 pub use features::{process_file, recover_from_ric, Features, Layout, FEET_THRESHOLD};
 pub use kinematics::Pose;

@@ -99,7 +99,7 @@ impl Salad {
         if text.hidden_size() != dcfg.text_dim {
             return Err(arg(format!("the denoiser reads {}-wide text features, the encoder gives {}", dcfg.text_dim, text.hidden_size())));
         }
-        Ok(Salad { vae, denoiser, text, normalizer, schedule: NoiseSchedule::salad(), limits: manifest.limits })
+        Ok(Salad { vae, denoiser, text, normalizer, schedule: NoiseSchedule::salad(), limits: manifest.limits, foot_lock: true })
     }
 
     /// Read a bundle folder.

@@ -13,7 +13,8 @@ pub use sample::{initial_noise, GenerateJob, Job, Latents, Progress};
 use crate::denoiser::Denoiser;
 use crate::diffusion::NoiseSchedule;
 use crate::motion::normalize::Normalizer;
-use crate::motion::{recover_from_ric, Features};
+use crate::motion::{lock_feet, recover_from_ric, Features};
+use crate::HUMANML3D;
 use crate::skeleton::HUMANML3D_TOPOLOGY;
 use crate::text::{TextEncoder, TextError, Tokens};
 use crate::vae::{Vae, VaeError};
@@ -39,6 +40,8 @@ pub struct Salad {
     pub normalizer: Normalizer,
     pub schedule: NoiseSchedule,
     pub limits: Limits,
+    /// Hold planted feet in place after decoding ([`crate::motion::foot_lock`]); on unless a caller turns it off.
+    pub foot_lock: bool,
 }
 
 impl Salad {
@@ -93,11 +96,19 @@ impl Salad {
     /// the device by the caller, as a motion: denormalise, recover joints,
     /// words' attention maps.
     pub fn motion(&self, decoded: Vec<f32>, heat: &[f32], heat_dims: [usize; 2], tokens: &Tokens) -> Result<Motion, SaladError> {
+        self.motion_with(decoded, heat, heat_dims, tokens, self.foot_lock)
+    }
+
+    /// [`Salad::motion`] with the foot lock chosen by the caller.
+    pub fn motion_with(&self, decoded: Vec<f32>, heat: &[f32], heat_dims: [usize; 2], tokens: &Tokens, foot_lock: bool) -> Result<Motion, SaladError> {
         let dim = self.normalizer.dim();
         if decoded.is_empty() || decoded.len() % dim != 0 {
             return Err(SaladError::Argument(format!("decoded motion of {} values is not frames x {dim}", decoded.len())));
         }
-        let features = self.normalizer.denormalize(&Features { dim, data: decoded });
+        let mut features = self.normalizer.denormalize(&Features { dim, data: decoded });
+        if foot_lock {
+            features = lock_feet(&HUMANML3D, &features);
+        }
         let joints: Vec<f32> = recover_from_ric(&features, 22).iter().flatten().flatten().map(|&v| v as f32).collect();
         let attention = attention_map(heat, heat_dims, tokens, features.frames() / 4);
         Ok(Motion { fps: 20.0, frames: features.frames(), joints, features: features.data, attention })

@@ -21,36 +21,36 @@ async fn read<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, SaladError> {
 }
 
 /// `Salad::finish` with asynchronous reads.
-async fn finish(s: &Salad, l: Latents) -> Result<Motion, SaladError> {
+async fn finish(s: &Salad, l: Latents, foot_lock: bool) -> Result<Motion, SaladError> {
     let x = s.vae.decode(l.z)?;
     let dims = l.heat.dims();
     let decoded = read(x).await?;
     let heat = read(l.heat).await?;
-    s.motion(decoded, &heat, dims, &l.tokens)
+    s.motion_with(decoded, &heat, dims, &l.tokens, foot_lock)
 }
 
 /// `Salad::run` with a tick (and a yield) after every step.
-async fn run(s: &Salad, mut job: impl Job, ticker: &mut impl Ticker) -> Result<Vec<Motion>, SaladError> {
+async fn run(s: &Salad, mut job: impl Job, foot_lock: bool, ticker: &mut impl Ticker) -> Result<Vec<Motion>, SaladError> {
     while job.done() < job.total() {
         job.step(s);
         ticker.tick(job.done(), job.total()).await?;
     }
     let mut out = Vec::new();
     for l in job.latents() {
-        out.push(finish(s, l).await?);
+        out.push(finish(s, l, foot_lock).await?);
     }
     Ok(out)
 }
 
-/// `Salad::generate`, asynchronously.
-pub async fn generate(s: &Salad, r: &GenerateRequest, ticker: &mut impl Ticker) -> Result<Motion, SaladError> {
+/// `Salad::generate`, asynchronously, with the foot lock on or off.
+pub async fn generate(s: &Salad, r: &GenerateRequest, foot_lock: bool, ticker: &mut impl Ticker) -> Result<Motion, SaladError> {
     let job = s.start_generate(r)?;
-    Ok(run(s, job, ticker).await?.remove(0))
+    Ok(run(s, job, foot_lock, ticker).await?.remove(0))
 }
 
 /// `Salad::edit`, asynchronously: the source motion and its edit.
-pub async fn edit(s: &Salad, r: &EditRequest, ticker: &mut impl Ticker) -> Result<(Motion, Motion), SaladError> {
+pub async fn edit(s: &Salad, r: &EditRequest, foot_lock: bool, ticker: &mut impl Ticker) -> Result<(Motion, Motion), SaladError> {
     let job = s.start_edit(r)?;
-    let mut out = run(s, job, ticker).await?.into_iter();
+    let mut out = run(s, job, foot_lock, ticker).await?.into_iter();
     Ok((out.next().expect("source"), out.next().expect("edit")))
 }

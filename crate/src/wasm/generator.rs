@@ -43,6 +43,8 @@ struct JsGenerate {
     guidance: f64,
     #[serde(default)]
     seed: u64,
+    /// Hold planted feet in place (default: on).
+    foot_lock: Option<bool>,
 }
 
 /// What edit() takes: a generation request plus `edit`.
@@ -60,6 +62,7 @@ struct JsEdit {
     edit: Edit,
     #[serde(default = "default_self_attn")]
     self_attn_fraction: f64,
+    foot_lock: Option<bool>,
 }
 
 fn default_steps() -> usize {
@@ -315,7 +318,7 @@ fn progress_fn(v: JsValue) -> Result<Option<Function>, JsValue> {
 
 #[wasm_bindgen(typescript_custom_section)]
 const TS_TYPES: &'static str = r#"
-export interface GenerateRequest { prompt: string; frames: number; steps?: number; guidance?: number; seed?: number; }
+export interface GenerateRequest { prompt: string; frames: number; steps?: number; guidance?: number; seed?: number; foot_lock?: boolean; }
 export type Edit =
   | { kind: "word_swap"; target: string; source_fraction: number }
   | { kind: "refine"; target: string }
@@ -415,7 +418,7 @@ impl Generator {
         self.inner.cancel.set(true);
     }
 
-    /// Generate one motion: `{ prompt, frames, steps = 50, guidance = 7.5, seed = 0 }`.
+    /// Generate one motion: `{ prompt, frames, steps = 50, guidance = 7.5, seed = 0, foot_lock = true }`.
     /// `on_progress(done, total)` is called after every denoising step; returning `false` cancels.
     #[wasm_bindgen(unchecked_return_type = "Promise<Motion>")]
     pub fn generate(
@@ -431,7 +434,8 @@ impl Generator {
             let req = GenerateRequest { prompt: r.prompt, frames: r.frames, steps: r.steps, guidance: r.guidance, seed: r.seed };
             let mut ticker = JsTicker { cb, cancel: inner.cancel.clone() };
             let _ = inner.webgpu;
-            let m = engine::generate(&inner.salad, &req, &mut ticker).await.map_err(salad_error)?;
+            let lock = r.foot_lock.unwrap_or(inner.salad.foot_lock);
+            let m = engine::generate(&inner.salad, &req, lock, &mut ticker).await.map_err(salad_error)?;
             drop(busy);
             Ok(motion_to_js(&m))
         })
@@ -458,7 +462,8 @@ impl Generator {
                 self_attn_fraction: r.self_attn_fraction,
             };
             let mut ticker = JsTicker { cb, cancel: inner.cancel.clone() };
-            let (s, e) = engine::edit(&inner.salad, &req, &mut ticker).await.map_err(salad_error)?;
+            let lock = r.foot_lock.unwrap_or(inner.salad.foot_lock);
+            let (s, e) = engine::edit(&inner.salad, &req, lock, &mut ticker).await.map_err(salad_error)?;
             drop(busy);
             let o = Object::new();
             let _ = Reflect::set(&o, &"source".into(), &motion_to_js(&s));

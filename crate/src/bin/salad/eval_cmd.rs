@@ -7,7 +7,7 @@ use salad::evaluation::metrics::fid;
 use salad::evaluation::physics::{mean, physics, PhysicsStats};
 use salad::evaluation::train::embed_motions;
 use salad::evaluation::Evaluator;
-use salad::motion::recover_from_ric;
+use salad::motion::{lock_feet, recover_from_ric, Features};
 use salad::pipeline::{GenerateRequest, Salad};
 use salad::HUMANML3D;
 use std::path::PathBuf;
@@ -43,18 +43,23 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), String> {
     let set = load_split(&a.dataset, &a.split, 1)?;
     let clips: Vec<_> = set.clips.iter().take(a.max_clips).collect();
     let fps = 20.0;
-    let real: Vec<PhysicsStats> = clips.iter().map(|c| physics(&recover_from_ric(&c.features, 22), &HUMANML3D, fps)).collect();
-    let real = mean(&real);
+    let stats = |f: &Features| physics(&recover_from_ric(f, 22), &HUMANML3D, fps);
+    let real = mean(&clips.iter().map(|c| stats(&c.features)).collect::<Vec<_>>());
+    // The foot lock on real motion: how far it moves motion that needs none.
+    let real_locked = mean(&clips.iter().map(|c| stats(&lock_feet(&HUMANML3D, &c.features))).collect::<Vec<_>>());
     let mut table = vec![
         "| motions | foot skating (m/s) | contact ratio | floor penetration (mm) | jitter (m/s³) | frames |".to_string(),
         "|---|---|---|---|---|---|".to_string(),
         row(&format!("real {} ({} clips)", a.split, clips.len()), &real),
+        row(&format!("real {}, foot lock", a.split), &real_locked),
     ];
-    let mut json = serde_json::json!({ "split": a.split, "clips": clips.len(), "real": real });
+    let mut json = serde_json::json!({ "split": a.split, "clips": clips.len(), "real": real, "real_foot_lock": real_locked });
     if let Some(dir) = &a.model {
-        let s = Salad::load_dir(dir, &burn::tensor::Device::flex()).map_err(|e| e.to_string())?;
+        let mut s = Salad::load_dir(dir, &burn::tensor::Device::flex()).map_err(|e| e.to_string())?;
+        // Both rows from the same generations: raw, and with the foot lock applied here.
+        s.foot_lock = false;
         let bar = indicatif::ProgressBar::new(clips.len() as u64);
-        let mut gen = Vec::new();
+        let (mut gen, mut locked) = (Vec::new(), Vec::new());
         for (i, c) in clips.iter().enumerate() {
             let frames = (c.features.frames().clamp(s.limits.min_frames, s.limits.max_frames) / 4) * 4;
             let prompt = c.captions.first().map(|l| l.caption.clone()).ok_or(format!("{} has no caption", c.name))?;
@@ -62,12 +67,15 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), String> {
             let r = GenerateRequest { prompt, frames, steps: g.steps, guidance: g.guidance, seed: g.seed + i as u64 };
             let m = s.generate(&r, &mut |_: usize, _: usize| true).map_err(|e| format!("{}: {e}", c.name))?;
             gen.push(physics(&m.poses(), &HUMANML3D, fps));
+            locked.push(stats(&lock_feet(&HUMANML3D, &Features { dim: s.normalizer.dim(), data: m.features })));
             bar.inc(1);
         }
         bar.finish_and_clear();
-        let g = mean(&gen);
+        let (g, l) = (mean(&gen), mean(&locked));
         table.push(row(&format!("generated ({})", dir.display()), &g));
+        table.push(row("generated, foot lock (the default)", &l));
         json["generated"] = serde_json::to_value(g).unwrap();
+        json["generated_foot_lock"] = serde_json::to_value(l).unwrap();
         json["model"] = serde_json::json!(dir.display().to_string());
     }
     println!("{}", table.join("\n"));

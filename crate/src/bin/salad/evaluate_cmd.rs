@@ -7,7 +7,7 @@ use salad::evaluation::metrics::{diversity, fid, mean_interval, mm_dist, multimo
 use salad::evaluation::physics::{mean, physics};
 use salad::evaluation::train::{argmax, classify_motions, embed_motions, embed_sentences, sentence_table, train, EvalClip, EvaluatorTrainConfig};
 use salad::evaluation::{Evaluator, EvaluatorConfig};
-use salad::motion::{recover_from_ric, Features};
+use salad::motion::{lock_feet, recover_from_ric, Features};
 use salad::pipeline::{GenerateRequest, Salad};
 use salad::text::TextEncoder;
 use salad::HUMANML3D;
@@ -124,6 +124,10 @@ pub struct EvaluateArgs {
     /// Motions generated per batched denoiser call.
     #[arg(long, default_value_t = 32)]
     pub batch: usize,
+    /// Score the generated motions as decoded, without the foot lock (by
+    /// default both are scored, the lock in the main rows).
+    #[arg(long)]
+    pub no_foot_lock: bool,
     /// Write the table (Markdown) and the numbers (JSON) here.
     #[arg(long, default_value = "runs/evaluation")]
     pub out: PathBuf,
@@ -164,22 +168,35 @@ fn row(e: &Evaluator, motions: &[Vec<f32>], joints: &[Vec<Vec<[f64; 3]>>], text:
     })
 }
 
-/// Generate one motion per request (batched, sorted by length), in order:
-/// normalised features and joints.
-fn generate(s: &Salad, rs: &[GenerateRequest], batch: usize, bar: &indicatif::ProgressBar) -> Result<(Vec<Vec<f32>>, Vec<Vec<Vec<[f64; 3]>>>), String> {
+/// Motions as the evaluator and the physics read them: normalised features and joints.
+type Views = (Vec<Vec<f32>>, Vec<Vec<Vec<[f64; 3]>>>);
+
+/// Generate one motion per request (batched, sorted by length), in order,
+/// without the foot lock: the raw features, denormalised.
+fn generate(s: &Salad, rs: &[GenerateRequest], batch: usize, bar: &indicatif::ProgressBar) -> Result<Vec<Features>, String> {
     let mut order: Vec<usize> = (0..rs.len()).collect();
     order.sort_by_key(|&i| rs[i].frames);
-    let (mut feats, mut joints) = (vec![Vec::new(); rs.len()], vec![Vec::new(); rs.len()]);
+    let mut out = vec![Features { dim: s.normalizer.dim(), data: Vec::new() }; rs.len()];
     for chunk in order.chunks(batch.max(1)) {
         let reqs: Vec<GenerateRequest> = chunk.iter().map(|&i| rs[i].clone()).collect();
         let ms = s.generate_batch(&reqs, &mut |_: usize, _: usize| true).map_err(|e| e.to_string())?;
         for (&i, m) in chunk.iter().zip(ms) {
-            joints[i] = m.poses();
-            feats[i] = s.normalizer.normalize(&Features { dim: s.normalizer.dim(), data: m.features }).data;
+            out[i].data = m.features;
             bar.inc(1);
         }
     }
-    Ok((feats, joints))
+    Ok(out)
+}
+
+/// The views of motions, with or without the foot lock.
+fn views(s: &Salad, motions: &[Features], foot_lock: bool) -> Views {
+    motions
+        .iter()
+        .map(|f| {
+            let f = if foot_lock { lock_feet(&HUMANML3D, f) } else { f.clone() };
+            (s.normalizer.normalize(&f).data, recover_from_ric(&f, 22))
+        })
+        .unzip()
 }
 
 fn fmt(name: &str, rows: &[&Row]) -> String {
@@ -197,7 +214,9 @@ fn fmt(name: &str, rows: &[&Row]) -> String {
 pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
     let device = Device::flex();
     let (e, ecfg) = Evaluator::load_bytes(&std::fs::read(&a.evaluator).map_err(|x| format!("{}: {x} (train one: salad train-evaluator)", a.evaluator.display()))?, &device)?;
-    let s = Salad::load_dir(&a.model, &device).map_err(|x| x.to_string())?;
+    let mut s = Salad::load_dir(&a.model, &device).map_err(|x| x.to_string())?;
+    s.foot_lock = false; // applied here, so that one generation gives both rows
+    let lock = !a.no_foot_lock;
     let encoder = TextEncoder::from_dir(&a.text_encoder, &device).map_err(|x| x.to_string())?;
     let (set, train_set) = (load_split(&a.dataset, &a.split, 40)?, load_split(&a.dataset, "train", 40)?);
     let labels = load_labels(&a.dataset)?;
@@ -228,6 +247,11 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
         r.fid = fid_floor; // real test against real train: the floor the data sets
         real_rows.push(r);
     }
+    // The foot lock on real motion: what it changes where nothing slides.
+    let real_features: Vec<Features> = split.clips.iter().map(|c| c.features.clone()).collect();
+    let (rf, rj) = views(&s, &real_features, true);
+    let mut real_locked = row(&e, &rf, &rj, &text_codes(&captions(0)), &split, &real_codes, 0, dim, &device)?;
+    real_locked.fid = fid(&train_codes, &embed_motions(&e, &rf.iter().map(Vec::as_slice).collect::<Vec<_>>(), dim, &device))?;
     let frames = |c: &Clip| (c.features.frames().clamp(s.limits.min_frames, s.limits.max_frames) / 4) * 4;
     let requests = |rep: usize, w: f64, caps: &[&str]| -> Vec<GenerateRequest> {
         split.clips.iter().zip(caps).enumerate().map(|(i, (c, cap))| GenerateRequest {
@@ -238,12 +262,16 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
     let total = keep * (a.repeats.max(1) + weights.iter().filter(|&&w| w != a.guidance).count()) + a.mm_prompts.min(keep) * a.mm_repeats;
     let bar = indicatif::ProgressBar::new(total as u64);
     bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} motions [{elapsed}<{eta}]").unwrap());
-    let mut gen_rows = Vec::new();
+    let (mut gen_rows, mut raw_rows) = (Vec::new(), Vec::new());
     let mut by_weight: BTreeMap<String, Row> = BTreeMap::new();
     for rep in 0..a.repeats.max(1) {
         let caps = captions(rep);
-        let (f, j) = generate(&s, &requests(rep, a.guidance, &caps), a.batch, &bar)?;
-        let r = row(&e, &f, &j, &text_codes(&caps), &split, &real_codes, rep as u64, dim, &device)?;
+        let g = generate(&s, &requests(rep, a.guidance, &caps), a.batch, &bar)?;
+        let score = |(f, j): Views| row(&e, &f, &j, &text_codes(&caps), &split, &real_codes, rep as u64, dim, &device);
+        let r = score(views(&s, &g, lock))?;
+        if lock {
+            raw_rows.push(score(views(&s, &g, false))?);
+        }
         if rep == 0 {
             by_weight.insert(format!("{}", a.guidance), r.clone());
         }
@@ -251,27 +279,32 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
     }
     for &w in weights.iter().filter(|&&w| w != a.guidance) {
         let caps = captions(0);
-        let (f, j) = generate(&s, &requests(0, w, &caps), a.batch, &bar)?;
+        let (f, j) = views(&s, &generate(&s, &requests(0, w, &caps), a.batch, &bar)?, lock);
         by_weight.insert(format!("{w}"), row(&e, &f, &j, &text_codes(&caps), &split, &real_codes, 0, dim, &device)?);
     }
     // MultiModality: one prompt, several seeds.
     let mut groups = Vec::new();
     for (i, c) in split.clips.iter().take(a.mm_prompts).enumerate() {
         let rs: Vec<GenerateRequest> = (0..a.mm_repeats).map(|k| GenerateRequest { prompt: c.captions[0].caption.clone(), frames: frames(c), steps: a.steps, guidance: a.guidance, seed: (7_000_000 + i * 1000 + k) as u64 }).collect();
-        let (f, _) = generate(&s, &rs, a.batch, &bar)?;
+        let (f, _) = views(&s, &generate(&s, &rs, a.batch, &bar)?, lock);
         groups.push(embed_motions(&e, &f.iter().map(Vec::as_slice).collect::<Vec<_>>(), dim, &device));
     }
     bar.finish_and_clear();
     let mm = multimodality(&groups, 10, 0);
     let head = "| motions | R-precision top-1 | top-2 | top-3 | FID | MM-Dist | Diversity | label accuracy | foot skating (m/s) |\n|---|---|---|---|---|---|---|---|---|";
     let mut table = vec![head.to_string(), fmt(&format!("real {} (FID: real train vs real {})", a.split, a.split), &real_rows.iter().collect::<Vec<_>>())];
+    table.push(fmt(&format!("real {}, foot lock (FID against real train)", a.split), &[&real_locked]));
     let reps = if gen_rows.len() == 1 { "1 repeat".to_string() } else { format!("{} repeats", gen_rows.len()) };
-    table.push(fmt(&format!("generated, w = {} ({reps})", a.guidance), &gen_rows.iter().collect::<Vec<_>>()));
+    let how = if lock { "foot lock" } else { "no foot lock" };
+    table.push(fmt(&format!("generated, w = {}, {how} ({reps})", a.guidance), &gen_rows.iter().collect::<Vec<_>>()));
+    if !raw_rows.is_empty() {
+        table.push(fmt(&format!("generated, w = {}, no foot lock (the same motions)", a.guidance), &raw_rows.iter().collect::<Vec<_>>()));
+    }
     let mut ws: Vec<(&String, &Row)> = by_weight.iter().collect();
     ws.sort_by(|x, y| x.0.parse::<f64>().unwrap().total_cmp(&y.0.parse::<f64>().unwrap()));
     if weights.len() > 1 {
         for (w, r) in &ws {
-            table.push(fmt(&format!("ablation: w = {w} (1 repeat)"), &[r]));
+            table.push(fmt(&format!("ablation: w = {w}, {how} (1 repeat)"), &[r]));
         }
     }
     let mm_line = if groups.is_empty() {
@@ -286,7 +319,7 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
     println!("{text}");
     write_outputs(&a.out, &text, &serde_json::json!({
         "split": a.split, "clips": keep, "steps": a.steps, "guidance": a.guidance, "model": a.model.display().to_string(),
-        "real": real_rows, "generated": gen_rows, "ablation": by_weight, "multimodality": mm, "fid_floor": fid_floor,
+        "real": real_rows, "real_foot_lock": real_locked, "generated": gen_rows, "generated_no_foot_lock": raw_rows, "foot_lock": lock, "ablation": by_weight, "multimodality": mm, "fid_floor": fid_floor,
     }))
 }
 

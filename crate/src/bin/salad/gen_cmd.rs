@@ -140,6 +140,9 @@ pub struct GenArgs {
     /// flex or ndarray.
     #[arg(long, default_value = "flex")]
     pub backend: String,
+    /// Keep the decoded motion as it is: no foot lock (planted feet may slide).
+    #[arg(long)]
+    pub no_foot_lock: bool,
     /// Output file: .json (joints and attention), .bvh, .npy (HumanML3D features) or .png (a stick-figure strip).
     #[arg(long, short)]
     pub out: PathBuf,
@@ -180,13 +183,15 @@ pub fn write_motion(path: &Path, m: &Motion) -> Result<(), String> {
     }
 }
 
-fn load(model: &Path, backend: &str) -> Result<Salad, String> {
-    Salad::load_dir(model, &device(backend)?).map_err(|e| e.to_string())
+fn load(a: &GenArgs) -> Result<Salad, String> {
+    let mut s = Salad::load_dir(&a.model, &device(&a.backend)?).map_err(|e| e.to_string())?;
+    s.foot_lock = !a.no_foot_lock;
+    Ok(s)
 }
 
 pub fn generate(a: GenArgs) -> Result<(), String> {
     let req = a.request()?;
-    let salad = load(&a.model, &a.backend)?;
+    let salad = load(&a)?;
     let b = bar(req.steps);
     let m = salad.generate(&req, &mut |i: usize, _: usize| {
         b.set_position(i as u64);
@@ -238,7 +243,7 @@ pub fn edit(a: EditArgs) -> Result<(), String> {
         k => return Err(format!("unknown edit kind {k:?}: use word-swap, refine, reweight or mirror")),
     };
     let req = EditRequest { source: a.source.request()?, edit, self_attn_fraction: a.self_attn_fraction };
-    let salad = load(&a.source.model, &a.source.backend)?;
+    let salad = load(&a.source)?;
     let b = bar(req.source.steps);
     let (src, edited) = salad.edit(&req, &mut |i: usize, _: usize| {
         b.set_position(i as u64);

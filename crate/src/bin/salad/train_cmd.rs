@@ -154,6 +154,7 @@ impl salad::denoiser::train::TrainObserver for Samples<'_> {
             normalizer: self.normalizer.clone(),
             schedule: salad::diffusion::NoiseSchedule::salad(),
             limits: salad::pipeline::Limits::default(),
+            foot_lock: true,
         };
         let dir = self.dir.join(format!("step{step:06}"));
         std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;

@@ -1,0 +1,156 @@
+//! Foot lock: a post-process of generated motion that stops planted feet
+//! from sliding. Where the motion's own contact labels (its last 4 features,
+//! which the VAE decodes with the rest) say a foot joint is planted, the
+//! root's horizontal step is corrected by that joint's slide, so the foot
+//! stays put and the body moves over it: the root-only part of Kovar et
+//! al.'s footskate cleanup (2002), without IK, its corrections smoothed
+//! over time. Only the root and local velocities change; every pose, and
+//! so the skeleton's shape, is kept.
+
+use super::features::{recover_root, Features, Layout};
+use super::kinematics::gaussian_filter1d;
+use super::quat::*;
+use super::recover_from_ric;
+use crate::skeleton::Skeleton;
+
+/// Contact label values map to lock weights linearly from `LOW` (free) to
+/// `HIGH` (locked): decoded labels are soft, and a hard 0.5 threshold would
+/// switch the correction on and off at flickering labels.
+const LOW: f64 = 0.3;
+const HIGH: f64 = 0.7;
+
+/// Gaussian σ, in frames, of the corrections along time.
+const SMOOTHING: f64 = 1.0;
+
+fn weight(label: f32) -> f64 {
+    ((label as f64 - LOW) / (HIGH - LOW)).clamp(0.0, 1.0)
+}
+
+/// `f` (denormalised features of `skel`) with planted feet held in place.
+pub fn lock_feet(skel: &Skeleton, f: &Features) -> Features {
+    let nj = skel.num_joints();
+    let layout = Layout::new(nj);
+    if f.dim != layout.dim() || f.frames() < 2 {
+        return f.clone();
+    }
+    let joints = recover_from_ric(f, nj);
+    let (rot, _) = recover_root(f);
+    // The contact labels' order: [left a, left b, right a, right b].
+    let feet = [skel.feet_left[0], skel.feet_left[1], skel.feet_right[0], skel.feet_right[1]];
+    let (contact, vel) = (layout.contact(), layout.vel());
+    // Row t−1 holds the step from frame t−1 to t (and its contact labels).
+    let mut fix = vec![[0.0; 3]; f.frames()];
+    for t in 1..f.frames() {
+        let labels = &f.row(t - 1)[contact.clone()];
+        let (mut slide, mut total, mut most) = ([0.0; 3], 0.0, 0.0f64);
+        for (k, &j) in feet.iter().enumerate() {
+            let w = weight(labels[k]);
+            let d = sub(joints[t][j], joints[t - 1][j]);
+            slide = add(slide, scale([d[0], 0.0, d[2]], w));
+            total += w;
+            most = most.max(w);
+        }
+        if total > 0.0 {
+            // The planted joints' mean slide, as far as the firmest label locks.
+            fix[t] = scale(slide, most / total);
+        }
+    }
+    // A generated foot's slide is noisy from frame to frame; cancelling it
+    // exactly would pass the noise to the root (jitter). Smoothed over
+    // σ = 1 frame, it costs little skating (0.52 against 0.49 m/s on 40 test
+    // prompts) and a quarter of the jitter (117 against 154 m/s³; raw 103).
+    fix[0] = fix[1];
+    let fix = gaussian_filter1d(&fix, SMOOTHING);
+    let mut out = f.clone();
+    for t in 1..f.frames() {
+        let d = fix[t];
+        if d == [0.0; 3] {
+            continue;
+        }
+        let row = &mut out.data[(t - 1) * f.dim..t * f.dim];
+        // The root velocity is stored in frame t's heading, local velocities in frame t−1's.
+        let root = qrot(rot[t], d);
+        row[1] -= root[0] as f32;
+        row[2] -= root[2] as f32;
+        let local = qrot(rot[t - 1], d);
+        for v in row[vel.clone()].chunks_mut(3) {
+            v[0] -= local[0] as f32;
+            v[2] -= local[2] as f32;
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::evaluation::physics::physics;
+    use crate::motion::{process_file, FEET_THRESHOLD};
+    use crate::HUMANML3D;
+
+    /// The reference skeleton on the floor, turned by `yaw` and moved by `step(t)` a frame.
+    fn sliding(frames: usize, yaw: f64, step: impl Fn(usize) -> [f64; 3]) -> Features {
+        let offsets = HUMANML3D.target_offsets();
+        let parents = HUMANML3D.parents();
+        let mut rest = vec![[0.0; 3]; offsets.len()];
+        for j in 0..offsets.len() {
+            if let Some(p) = parents[j] {
+                rest[j] = add(rest[p], offsets[j]);
+            }
+        }
+        let low = rest.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
+        let q = [(yaw / 2.0).cos(), 0.0, (yaw / 2.0).sin(), 0.0];
+        let mut at = [0.0; 3];
+        let joints: Vec<_> = (0..frames)
+            .map(|t| {
+                at = add(at, step(t));
+                rest.iter().map(|p| add(qrot(q, [p[0], p[1] - low, p[2]]), at)).collect()
+            })
+            .collect();
+        process_file(&HUMANML3D, &joints, FEET_THRESHOLD).unwrap().0
+    }
+
+    fn contacts_to(f: &mut Features, value: f32, frames: std::ops::Range<usize>) {
+        let c = Layout::new(22).contact();
+        for t in frames {
+            f.data[t * f.dim + c.start..t * f.dim + c.end].fill(value);
+        }
+    }
+
+    #[test]
+    fn planted_feet_stop_sliding_and_poses_are_kept() {
+        // 1 cm a frame sideways (0.2 m/s), labelled planted: a sliding body.
+        let f = sliding(30, 0.7, |_| [0.01, 0.0, 0.004]);
+        let skate = |f: &Features| physics(&recover_from_ric(f, 22), &HUMANML3D, 20.0).skating_m_s;
+        assert!(skate(&f) > 0.15, "the fixture slides: {}", skate(&f));
+        let locked = lock_feet(&HUMANML3D, &f);
+        assert!(skate(&locked) < 1e-4, "planted feet hold: {}", skate(&locked));
+        let ric = Layout::new(22).ric();
+        for t in 0..f.frames() {
+            assert_eq!(f.row(t)[ric.clone()], locked.row(t)[ric.clone()], "poses unchanged at frame {t}");
+        }
+        // Locking again finds nothing left to correct.
+        let twice = lock_feet(&HUMANML3D, &locked);
+        assert!(twice.data.iter().zip(&locked.data).all(|(a, b)| (a - b).abs() < 1e-5));
+    }
+
+    #[test]
+    fn free_feet_are_left_alone_and_half_labels_half_lock() {
+        let mut f = sliding(30, 0.0, |_| [0.01, 0.0, 0.0]);
+        let n = f.frames();
+        contacts_to(&mut f, 0.0, 0..n);
+        assert_eq!(lock_feet(&HUMANML3D, &f), f, "no contact, no change");
+        // Free for the first 15 steps, then labelled half-way (0.5 → weight 0.5).
+        contacts_to(&mut f, 0.5, 15..n);
+        let p = recover_from_ric(&lock_feet(&HUMANML3D, &f), 22);
+        let speed = |t: usize| norm(sub([p[t + 1][0][0], 0.0, p[t + 1][0][2]], [p[t][0][0], 0.0, p[t][0][2]])) * 20.0;
+        assert!((speed(5) - 0.2).abs() < 1e-4, "free steps keep their speed: {}", speed(5));
+        assert!((speed(20) - 0.1).abs() < 1e-4, "half-locked steps slide half: {}", speed(20));
+    }
+
+    #[test]
+    fn other_feature_sizes_pass_through() {
+        let f = Features { dim: 251, data: vec![0.5; 251 * 3] };
+        assert_eq!(lock_feet(&HUMANML3D, &f), f);
+    }
+}
