@@ -81,9 +81,9 @@ fn parse<T: for<'de> Deserialize<'de>>(v: JsValue, what: &str) -> Result<T, JsVa
     }
     // serde_wasm_bindgen lets unknown keys through: a typo ("sed") must not be ignored.
     let allowed: &[&str] = if what == "edit" {
-        &["prompt", "frames", "steps", "guidance", "seed", "edit", "self_attn_fraction"]
+        &["prompt", "frames", "steps", "guidance", "seed", "foot_lock", "edit", "self_attn_fraction"]
     } else {
-        &["prompt", "frames", "steps", "guidance", "seed"]
+        &["prompt", "frames", "steps", "guidance", "seed", "foot_lock"]
     };
     for k in js_sys::Object::keys(v.unchecked_ref::<js_sys::Object>()).iter().filter_map(|k| k.as_string()) {
         if !allowed.contains(&k.as_str()) {
