@@ -121,17 +121,38 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
     // Each clip is reconstructed once; MPJPE weights every pose equally (as `vae::validate`).
     let recon: Vec<salad::motion::Features> =
         clips.iter().map(|c| salad::vae::reconstruct(&vae, c, &data.normalizer).map_err(|e| e.to_string())).collect::<Result<_, _>>()?;
-    let (mut err, mut poses) = (0.0, 0);
-    for (c, r) in clips.iter().zip(&recon) {
+    let (mut err, mut poses, mut local) = (0.0, 0, 0.0);
+    // Per source (bn1, bn2, cmu; a mirror "M…" counts with its original) and per clip: where the error is.
+    let (mut by_source, mut per_clip) = (std::collections::BTreeMap::<String, (f64, usize)>::new(), Vec::new());
+    for ((c, r), clip) in clips.iter().zip(&recon).zip(&data.clips) {
         let (e, p) = salad::vae::eval::mpjpe_mm(r, c, 22);
         (err, poses) = (err + e * p as f64, poses + p);
+        // With the real root channels (heading, velocity, height): the pose error alone, without
+        // the drift of the integrated heading, which turns every joint about the root.
+        let mut with_root = r.clone();
+        for t in 0..r.frames() {
+            with_root.data[t * r.dim..t * r.dim + 4].copy_from_slice(&c.data[t * c.dim..t * c.dim + 4]);
+        }
+        local += salad::vae::eval::mpjpe_mm(&with_root, c, 22).0 * p as f64;
+        let source = clip.name.trim_start_matches('M').split('_').next().unwrap_or("").to_string();
+        let s = by_source.entry(source).or_default();
+        (s.0, s.1) = (s.0 + e * p as f64, s.1 + p);
+        per_clip.push((e, clip.name.clone()));
     }
     let mpjpe_mm = err / poses.max(1) as f64;
     println!("{} split: {} clips, {poses} frames, reconstruction MPJPE {mpjpe_mm:.1} mm", a.split, clips.len());
+    let by_source: std::collections::BTreeMap<String, f64> = by_source.into_iter().map(|(k, (e, p))| (k, e / p.max(1) as f64)).collect();
+    let mpjpe_real_root_mm = local / poses.max(1) as f64;
+    println!("  with the real root trajectory and heading: {mpjpe_real_root_mm:.1} mm");
+    println!("  by source: {}", by_source.iter().map(|(k, v)| format!("{k} {v:.1} mm")).collect::<Vec<_>>().join(", "));
+    per_clip.sort_by(|x, y| y.0.total_cmp(&x.0));
+    per_clip.truncate(10);
+    println!("  worst clips: {}", per_clip.iter().map(|(e, n)| format!("{n} {e:.0} mm")).collect::<Vec<_>>().join(", "));
     let skating = |m: &[&salad::motion::Features]| mean(&m.iter().map(|f| physics(&recover_from_ric(f, 22), &HUMANML3D, 20.0)).collect::<Vec<_>>());
     let (real_phys, recon_phys) = (skating(&clips), skating(&recon.iter().collect::<Vec<_>>()));
     println!("foot skating: real {:.3} m/s, reconstructed {:.3} m/s", real_phys.skating_m_s, recon_phys.skating_m_s);
     let mut json = serde_json::json!({ "vae": a.vae.display().to_string(), "split": a.split, "clips": clips.len(), "mpjpe_mm": mpjpe_mm,
+        "mpjpe_real_root_mm": mpjpe_real_root_mm, "mpjpe_mm_by_source": by_source, "worst_clips_mm": per_clip,
         "skating_real_m_s": real_phys.skating_m_s, "skating_reconstructed_m_s": recon_phys.skating_m_s });
     if let Some((e, ecfg)) = &evaluator {
         // The evaluator reads clips of at least 40 frames, normalised by the dataset's statistics.
