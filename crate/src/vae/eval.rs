@@ -105,22 +105,10 @@ pub fn validate(vae: &Vae, clips: &[&Features], norm: &Normalizer, weights: &Los
         let (e, p) = mpjpe_mm(&recon, &truth, joints);
         err_sum += e * p as f64;
         poses += p;
-        let v = vae_loss(&out, x, weights, joints).values();
-        loss.total += v.total;
-        loss.recon += v.recon;
-        loss.pos += v.pos;
-        loss.vel += v.vel;
-        loss.kl += v.kl;
+        loss.add(&vae_loss(&out, x, weights, joints).values());
         count += 1;
     }
-    let k = 1.0 / count.max(1) as f32;
-    let loss = LossValues {
-        total: loss.total * k,
-        recon: loss.recon * k,
-        pos: loss.pos * k,
-        vel: loss.vel * k,
-        kl: loss.kl * k,
-    };
+    let loss = loss.scaled(1.0 / count.max(1) as f32);
     Ok(ValStats { mpjpe_mm: err_sum / poses.max(1) as f64, loss, clips: count, frames: poses })
 }
 

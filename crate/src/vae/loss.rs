@@ -5,6 +5,13 @@
 //! on normalised features. The official "position" term compares the ric
 //! slice of the features directly (no forward kinematics), and the velocity
 //! term the local-velocity slice (all 22 joints, root included).
+//!
+//! This project adds an optional heading term, `λ_head SmoothL1(Σ x̂_0, Σ x_0)`
+//! over time: the root's rotational velocity integrated, as `recover_root`
+//! integrates it. Every per-frame term leaves a small bias in that velocity
+//! free to accumulate into a turned body, which no per-frame loss sees and
+//! MPJPE does (7 of 27 mm on the test split, `salad eval-vae`). Off (0) by
+//! default, as in the official objective.
 
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
@@ -18,11 +25,13 @@ pub struct LossWeights {
     pub pos: f32,
     pub vel: f32,
     pub kl: f32,
+    #[serde(default)]
+    pub heading: f32,
 }
 
 impl Default for LossWeights {
     fn default() -> Self {
-        LossWeights { pos: 0.5, vel: 0.5, kl: 0.02 }
+        LossWeights { pos: 0.5, vel: 0.5, kl: 0.02, heading: 0.0 }
     }
 }
 
@@ -34,6 +43,7 @@ pub struct VaeLoss {
     pub pos: Tensor<1>,
     pub vel: Tensor<1>,
     pub kl: Tensor<1>,
+    pub heading: Tensor<1>,
 }
 
 /// Terms of a [`VaeLoss`] as numbers.
@@ -44,18 +54,36 @@ pub struct LossValues {
     pub pos: f32,
     pub vel: f32,
     pub kl: f32,
+    #[serde(default)]
+    pub heading: f32,
+}
+
+impl LossValues {
+    /// Term-wise sum, for means over batches.
+    pub fn add(&mut self, b: &LossValues) {
+        self.total += b.total;
+        self.recon += b.recon;
+        self.pos += b.pos;
+        self.vel += b.vel;
+        self.kl += b.kl;
+        self.heading += b.heading;
+    }
+
+    pub fn scaled(&self, s: f32) -> LossValues {
+        LossValues { total: self.total * s, recon: self.recon * s, pos: self.pos * s, vel: self.vel * s, kl: self.kl * s, heading: self.heading * s }
+    }
 }
 
 impl VaeLoss {
-    /// Reads the five scalars back from the device in one go.
+    /// Reads the six scalars back from the device in one go.
     pub fn values(&self) -> LossValues {
         let all = Tensor::cat(
-            vec![self.total.clone(), self.recon.clone(), self.pos.clone(), self.vel.clone(), self.kl.clone()],
+            vec![self.total.clone(), self.recon.clone(), self.pos.clone(), self.vel.clone(), self.kl.clone(), self.heading.clone()],
             0,
         );
         let v: Vec<f32> = all.into_data().try_into_vec_as::<f32>().unwrap_or_default();
         match v[..] {
-            [total, recon, pos, vel, kl] => LossValues { total, recon, pos, vel, kl },
+            [total, recon, pos, vel, kl, heading] => LossValues { total, recon, pos, vel, kl, heading },
             _ => LossValues::default(),
         }
     }
@@ -81,10 +109,17 @@ pub fn vae_loss(out: &VaeOutput, x: Tensor<3>, weights: &LossWeights, joints: us
     let slice = |t: Tensor<3>, r: std::ops::Range<usize>| t.narrow(2, r.start, r.len());
     let recon = smooth_l1(out.recon.clone(), x.clone());
     let pos = smooth_l1(slice(out.recon.clone(), layout.ric()), slice(x.clone(), layout.ric()));
-    let vel = smooth_l1(slice(out.recon.clone(), layout.vel()), slice(x, layout.vel()));
+    let vel = smooth_l1(slice(out.recon.clone(), layout.vel()), slice(x.clone(), layout.vel()));
+    let heading = heading_drift(slice(out.recon.clone(), 0..1), slice(x, 0..1));
     let kl = kl_divergence(out.mu.clone(), out.logvar.clone());
-    let total = recon.clone() + pos.clone() * weights.pos + vel.clone() * weights.vel + kl.clone() * weights.kl;
-    VaeLoss { total, recon, pos, vel, kl }
+    let total = recon.clone() + pos.clone() * weights.pos + vel.clone() * weights.vel + kl.clone() * weights.kl + heading.clone() * weights.heading;
+    VaeLoss { total, recon, pos, vel, kl, heading }
+}
+
+/// Smooth-L1 between the running sums over time (dim 1) of two [B, N, 1]
+/// rotational velocities (normalised: the mean cancels in the difference).
+pub fn heading_drift(pred: Tensor<3>, target: Tensor<3>) -> Tensor<1> {
+    smooth_l1(pred.cumsum(1), target.cumsum(1))
 }
 
 #[cfg(test)]
@@ -100,6 +135,20 @@ mod tests {
         let t = Tensor::<1>::zeros([4], &dev);
         // torch.nn.SmoothL1Loss()(p, 0) = mean(0, 0.125, 2.5, 1.5) = 1.03125.
         assert_close(&to_vec(smooth_l1(p, t)), &[1.03125], 1e-6);
+    }
+
+    #[test]
+    fn heading_drift_grows_with_a_constant_bias_and_not_with_noise() {
+        let dev = device();
+        let x = Tensor::<3>::zeros([1, 8, 1], &dev);
+        assert_close(&to_vec(heading_drift(x.clone(), x.clone())), &[0.0], 1e-7);
+        // A bias of 0.1 a frame accumulates to 0.1 t: mean of 0.5 (0.1 t)² for t = 1..8 (all below 1).
+        let want = (1..=8).map(|t| 0.5 * (0.1 * t as f64).powi(2)).sum::<f64>() / 8.0;
+        assert_close(&to_vec(heading_drift(x.clone() + 0.1, x.clone())), &[want as f32], 1e-6);
+        // Alternating ±0.1 cancels in the sum: at most 0.1 off at any frame, four times smaller.
+        let alt = Tensor::<3>::from_data(TensorData::new((0..8).map(|t| if t % 2 == 0 { 0.1f32 } else { -0.1 }).collect::<Vec<_>>(), [1, 8, 1]), &dev);
+        let noise = to_vec(heading_drift(alt, x))[0];
+        assert!(noise < 0.25 * want as f32, "{noise} against {want}");
     }
 
     #[test]

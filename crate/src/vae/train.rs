@@ -315,7 +315,7 @@ pub fn train_on(
             .map_err(|e| format!("step {}: {e}", state.step))?;
         model = m;
         state.step += 1;
-        add(&mut sum, &v);
+        sum.add(&v);
         n_sum += 1;
         #[cfg(feature = "cli")]
         {
@@ -323,7 +323,7 @@ pub fn train_on(
             bar.set_message(format!("loss {:.4} rec {:.4} kl {:.3}", v.total, v.recon, v.kl));
         }
         if state.step % cfg.log_every.max(1) == 0 || state.step == cfg.max_steps {
-            last_train = scale(&sum, 1.0 / n_sum as f32);
+            last_train = sum.scaled(1.0 / n_sum as f32);
             let rate = n_sum as f64 / t_log.elapsed().as_secs_f64();
             let row = serde_json::json!({"kind": "train", "step": state.step, "lr": lr, "steps_per_s": rate, "loss": last_train});
             writeln!(log, "{row}").map_err(|e| e.to_string())?;
@@ -371,18 +371,6 @@ pub fn train_on(
         elapsed_s: elapsed_before + session.elapsed().as_secs_f64(),
         weights: weights_path,
     })
-}
-
-fn add(a: &mut LossValues, b: &LossValues) {
-    a.total += b.total;
-    a.recon += b.recon;
-    a.pos += b.pos;
-    a.vel += b.vel;
-    a.kl += b.kl;
-}
-
-fn scale(a: &LossValues, s: f32) -> LossValues {
-    LossValues { total: a.total * s, recon: a.recon * s, pos: a.pos * s, vel: a.vel * s, kl: a.kl * s }
 }
 
 #[cfg(feature = "cli")]

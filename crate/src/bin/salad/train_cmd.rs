@@ -45,6 +45,9 @@ pub struct VaeArgs {
     /// Start a fresh run from these VAE weights (fine-tuning: new optimizer and schedule).
     #[arg(long, conflicts_with = "resume")]
     pub init: Option<PathBuf>,
+    /// Weight of the heading term (drift of the integrated root rotation; 0: the official loss).
+    #[arg(long, default_value_t = 0.0)]
+    pub heading_weight: f32,
 }
 
 pub fn vae(a: VaeArgs) -> Result<(), String> {
@@ -67,6 +70,7 @@ pub fn vae(a: VaeArgs) -> Result<(), String> {
         val_every: a.val_every,
         val_max_clips: Some(a.val_clips),
         init: a.init,
+        loss: salad::vae::LossWeights { heading: a.heading_weight, ..Default::default() },
         ..TrainConfig::default()
     };
     let feats = |d: &salad::data::loader::Dataset| d.clips.iter().map(|c| c.features.clone()).collect::<Vec<_>>();
