@@ -56,7 +56,7 @@ fn generation(c: &mut Criterion) {
     g.sample_size(10).measurement_time(Duration::from_secs(30));
     for (backend, dev) in devices() {
         let salad = Salad::load_dir(&dir, &dev).expect("bundle");
-        let r = GenerateRequest { prompt: "a person waves with the right hand".into(), frames: 196, steps: 50, guidance: 7.5, seed: 1 };
+        let r = GenerateRequest { prompt: "a person waves with the right hand".into(), frames: 196, steps: 50, guidance: salad::pipeline::DEFAULT_GUIDANCE, seed: 1 };
         g.bench_function(format!("{backend}/196_frames_50_steps"), |b| b.iter(|| salad.generate(&r, &mut |_, _| true).expect("generation")));
     }
     g.finish();

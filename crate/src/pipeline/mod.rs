@@ -6,7 +6,7 @@ mod edit;
 pub mod request;
 mod sample;
 
-pub use request::{AttentionMap, Edit, EditRequest, GenerateRequest, Limits, Motion};
+pub use request::{AttentionMap, Edit, EditRequest, GenerateRequest, Limits, Motion, DEFAULT_GUIDANCE};
 pub use edit::EditJob;
 pub use sample::{initial_noise, GenerateJob, Job, Latents, Progress};
 

@@ -18,6 +18,10 @@ impl Default for Limits {
     }
 }
 
+/// The guidance weight when none is given: the best of the ablation in
+/// weights/MODEL_CARD.md for the shipped weights (the paper uses 7.5).
+pub const DEFAULT_GUIDANCE: f64 = 5.5;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GenerateRequest {
     pub prompt: String,
@@ -30,7 +34,7 @@ pub struct GenerateRequest {
 
 impl GenerateRequest {
     pub fn new(prompt: &str, frames: usize) -> Self {
-        GenerateRequest { prompt: prompt.into(), frames, steps: 50, guidance: 7.5, seed: 0 }
+        GenerateRequest { prompt: prompt.into(), frames, steps: 50, guidance: DEFAULT_GUIDANCE, seed: 0 }
     }
 }
 

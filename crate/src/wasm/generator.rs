@@ -3,7 +3,7 @@
 //! ```js
 //! const g = await Generator.fromUrl("model/", { backend: "auto", onProgress: p => ... });
 //! g.backend, g.backendReason;                       // "webgpu" | "cpu", and why
-//! const m = await g.generate({ prompt: "a person walks forward", frames: 120, steps: 50, guidance: 7.5, seed: 1 },
+//! const m = await g.generate({ prompt: "a person walks forward", frames: 120, steps: 50, guidance: 5.5, seed: 1 },
 //!                            (done, total) => { bar.value = done / total; });   // return false to cancel
 //! const { source, edited } = await g.edit({ prompt, frames, seed, edit: { kind: "mirror", mode: "upper" } });
 //! g.cancel();                                       // stops a running generate/edit (AbortError)
@@ -69,7 +69,7 @@ fn default_steps() -> usize {
     50
 }
 fn default_guidance() -> f64 {
-    7.5
+    crate::pipeline::DEFAULT_GUIDANCE
 }
 fn default_self_attn() -> f64 {
     0.2
@@ -418,7 +418,7 @@ impl Generator {
         self.inner.cancel.set(true);
     }
 
-    /// Generate one motion: `{ prompt, frames, steps = 50, guidance = 7.5, seed = 0, foot_lock = true }`.
+    /// Generate one motion: `{ prompt, frames, steps = 50, guidance = 5.5, seed = 0, foot_lock = true }`.
     /// `on_progress(done, total)` is called after every denoising step; returning `false` cancels.
     #[wasm_bindgen(unchecked_return_type = "Promise<Motion>")]
     pub fn generate(

@@ -111,7 +111,7 @@ pub struct EvaluateArgs {
     pub repeats: usize,
     #[arg(long, default_value_t = 50)]
     pub steps: usize,
-    #[arg(long, default_value_t = 7.5)]
+    #[arg(long, default_value_t = salad::pipeline::DEFAULT_GUIDANCE)]
     pub guidance: f64,
     /// Guidance weights of the ablation rows (one repeat each); empty: none.
     #[arg(long, default_value = "1.5,2.5,5.5,7.5,9.5")]

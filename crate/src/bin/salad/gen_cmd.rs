@@ -115,7 +115,7 @@ pub fn bundle(a: BundleArgs) -> Result<(), String> {
 pub struct SamplingArgs {
     #[arg(long, default_value_t = 50)]
     pub steps: usize,
-    #[arg(long, default_value_t = 7.5)]
+    #[arg(long, default_value_t = salad::pipeline::DEFAULT_GUIDANCE)]
     pub guidance: f64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,

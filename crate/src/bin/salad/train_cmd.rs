@@ -164,7 +164,7 @@ impl salad::denoiser::train::TrainObserver for Samples<'_> {
         std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         let mut motions = Vec::new();
         for (i, p) in SAMPLE_PROMPTS.iter().enumerate() {
-            let r = salad::pipeline::GenerateRequest { prompt: p.to_string(), frames: 120, steps: 50, guidance: 7.5, seed: i as u64 };
+            let r = salad::pipeline::GenerateRequest { prompt: p.to_string(), frames: 120, steps: 50, guidance: salad::pipeline::DEFAULT_GUIDANCE, seed: i as u64 };
             let m = s.generate(&r, &mut |_: usize, _: usize| true).map_err(|e| e.to_string())?;
             super::gen_cmd::write_motion(&dir.join(format!("{i}.bvh")), &m)?;
             motions.push((p.to_string(), m.poses()));
