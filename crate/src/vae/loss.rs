@@ -10,8 +10,9 @@
 //! over time: the root's rotational velocity integrated, as `recover_root`
 //! integrates it. Every per-frame term leaves a small bias in that velocity
 //! free to accumulate into a turned body, which no per-frame loss sees and
-//! MPJPE does (7 of 27 mm on the test split, `salad eval-vae`). Off (0) by
-//! default, as in the official objective.
+//! MPJPE does (7 of 27 mm on the test split, `salad eval-vae`; a 900-step
+//! fine-tune at λ_head = 0.5 took it to 4 of 25 mm). Off (0) by default, as
+//! in the official objective.
 
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
