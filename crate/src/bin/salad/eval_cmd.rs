@@ -7,7 +7,7 @@ use salad::evaluation::metrics::fid;
 use salad::evaluation::physics::{mean, physics, PhysicsStats};
 use salad::evaluation::train::embed_motions;
 use salad::evaluation::Evaluator;
-use salad::motion::{lock_feet, recover_from_ric, Features};
+use salad::motion::{lock_feet, recover_from_ric, Features, Layout};
 use salad::pipeline::{GenerateRequest, Salad};
 use salad::HUMANML3D;
 use std::path::PathBuf;
@@ -129,9 +129,9 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
         (err, poses) = (err + e * p as f64, poses + p);
         // With the real root channels (heading, velocity, height): the pose error alone, without
         // the drift of the integrated heading, which turns every joint about the root.
-        let mut with_root = r.clone();
+        let (mut with_root, root) = (r.clone(), Layout::new(22).root());
         for t in 0..r.frames() {
-            with_root.data[t * r.dim..t * r.dim + 4].copy_from_slice(&c.data[t * c.dim..t * c.dim + 4]);
+            with_root.data[t * r.dim..(t + 1) * r.dim][root.clone()].copy_from_slice(&c.row(t)[root.clone()]);
         }
         local += salad::vae::eval::mpjpe_mm(&with_root, c, 22).0 * p as f64;
         let source = clip.name.trim_start_matches('M').split('_').next().unwrap_or("").to_string();

@@ -250,8 +250,7 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
     // The foot lock on real motion: what it changes where nothing slides.
     let real_features: Vec<Features> = split.clips.iter().map(|c| c.features.clone()).collect();
     let (rf, rj) = views(&s, &real_features, true);
-    let mut real_locked = row(&e, &rf, &rj, &text_codes(&captions(0)), &split, &real_codes, 0, dim, &device)?;
-    real_locked.fid = fid(&train_codes, &embed_motions(&e, &rf.iter().map(Vec::as_slice).collect::<Vec<_>>(), dim, &device))?;
+    let real_locked = row(&e, &rf, &rj, &text_codes(&captions(0)), &split, &train_codes, 0, dim, &device)?;
     let frames = |c: &Clip| (c.features.frames().clamp(s.limits.min_frames, s.limits.max_frames) / 4) * 4;
     let requests = |rep: usize, w: f64, caps: &[&str]| -> Vec<GenerateRequest> {
         split.clips.iter().zip(caps).enumerate().map(|(i, (c, cap))| GenerateRequest {
