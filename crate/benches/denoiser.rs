@@ -15,6 +15,10 @@ use std::time::Duration;
 
 const TEXT_LEN: usize = 16;
 
+// The allocator of the command line (see crate/src/bin/salad/main.rs).
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[allow(deprecated)]
 fn devices() -> Vec<(&'static str, Device)> {
     vec![("flex", Device::flex()), ("ndarray", Device::ndarray())]

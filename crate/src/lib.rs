@@ -11,6 +11,7 @@ pub mod diffusion;
 pub mod editing;
 pub mod evaluation;
 pub mod motion;
+pub mod nn;
 pub mod pipeline;
 pub mod render;
 pub mod skeleton;

@@ -5,8 +5,9 @@
 use super::attention::{AttentionController, AttnKind, AttnSite, MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::activation::{gelu, silu};
+use burn::tensor::activation::silu;
 use burn::tensor::{Device, Tensor};
+use crate::nn::gelu;
 
 /// FiLM from the timestep embedding: SiLU, Linear(D → 2D), out·(1 + scale) + shift.
 #[derive(Module, Debug)]

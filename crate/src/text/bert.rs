@@ -10,8 +10,9 @@
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::activation::{gelu, softmax};
+use burn::tensor::activation::softmax;
 use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
+use crate::nn::gelu;
 
 /// Shape of the encoder; the defaults are all-MiniLM-L6-v2's.
 #[derive(Config, Debug, PartialEq)]

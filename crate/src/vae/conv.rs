@@ -5,10 +5,11 @@
 use burn::module::Module;
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig, PaddingConfig1d};
-use burn::tensor::activation::gelu;
+use burn::tensor::activation;
 use burn::tensor::module::linear;
 use burn::tensor::{Device, Tensor, TensorData};
 
+use crate::nn::gelu;
 use crate::skeleton::PoolLevel;
 
 /// SkelConv: `h'_j = Θ1 h_j + mean_{n ∈ N(j)} Θ2 h_n`, N(j) including j
@@ -179,7 +180,9 @@ impl ResStConvConfig {
 
 impl ResStConv {
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let h = self.conv1.forward(gelu(x.clone()));
+        // burn's gelu: x is shared (the residual), and copying it out for the fast
+        // path costs more than it saves (burn-ndarray copies element by element).
+        let h = self.conv1.forward(activation::gelu(x.clone()));
         let h = self.conv2.forward(gelu(h));
         x + self.dropout.forward(h)
     }

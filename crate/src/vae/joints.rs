@@ -4,8 +4,8 @@
 
 use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig};
-use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
+use crate::nn::gelu;
 
 use crate::motion::joint_split::joint_indices;
 use crate::skeleton::Skeleton;

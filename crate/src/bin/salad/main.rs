@@ -8,6 +8,12 @@
 #[cfg(target_arch = "wasm32")]
 fn main() {}
 
+// burn's CPU backends allocate a buffer per op; glibc returns multi-MB ones to
+// the kernel on free, so each op faulted its pages in again (README, "Benchmarks").
+#[cfg(not(target_arch = "wasm32"))]
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[cfg(not(target_arch = "wasm32"))]
 mod data_cmd;
 #[cfg(not(target_arch = "wasm32"))]
