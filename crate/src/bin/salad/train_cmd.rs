@@ -3,7 +3,7 @@
 use clap::Args;
 use salad::data::loader::load_split;
 use salad::vae::{TrainConfig, VaeConfig};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Args)]
 pub struct VaeArgs {
@@ -69,7 +69,7 @@ pub fn vae(a: VaeArgs) -> Result<(), String> {
         checkpoint_minutes: a.checkpoint_minutes,
         val_every: a.val_every,
         val_max_clips: Some(a.val_clips),
-        init: a.init,
+        init: carried_init(&a.out, a.init.clone(), a.resume),
         loss: salad::vae::LossWeights { heading: a.heading_weight, ..Default::default() },
         ..TrainConfig::default()
     };
@@ -217,7 +217,7 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
         warmup_steps: a.warmup,
         checkpoint_minutes: a.checkpoint_minutes,
         val_every: a.val_every,
-        init: a.init.clone(),
+        init: carried_init(&a.out, a.init.clone(), a.resume),
         ..DenoiserTrainConfig::default()
     };
     std::fs::write(a.out.join("train_config.json"), serde_json::to_vec_pretty(&cfg).unwrap()).map_err(|e| e.to_string())?;
@@ -240,4 +240,36 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
         })?;
     }
     Ok(())
+}
+
+/// The weights a run started from, for its `train_config.json`: `--init`, or on
+/// `--resume` (which takes no `--init`) the one the run's earlier config names,
+/// so resuming keeps the record of where the run began.
+fn carried_init(out: &Path, init: Option<PathBuf>, resume: bool) -> Option<PathBuf> {
+    if init.is_some() || !resume {
+        return init;
+    }
+    let text = std::fs::read_to_string(out.join("train_config.json")).ok()?;
+    let cfg: serde_json::Value = serde_json::from_str(&text).ok()?;
+    cfg.get("init")?.as_str().map(PathBuf::from)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn resume_carries_the_init_of_the_earlier_config() {
+        let dir = std::env::temp_dir().join(format!("salad-carried-init-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let given = Some(PathBuf::from("a.bin"));
+        assert_eq!(carried_init(&dir, given.clone(), false), given);
+        assert_eq!(carried_init(&dir, None, true), None, "no earlier config");
+        std::fs::write(dir.join("train_config.json"), r#"{"init": "checkpoints/vae.bin", "seed": 1}"#).unwrap();
+        assert_eq!(carried_init(&dir, None, true), Some(PathBuf::from("checkpoints/vae.bin")));
+        assert_eq!(carried_init(&dir, None, false), None, "a fresh run starts from nothing");
+        std::fs::write(dir.join("train_config.json"), r#"{"init": null}"#).unwrap();
+        assert_eq!(carried_init(&dir, None, true), None);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
