@@ -10,7 +10,9 @@
 use burn::tensor::activation;
 use burn::tensor::{DType, Device, Tensor};
 
-/// Exact GELU, x·Φ(x) = x/2·(1 + erf(x/√2)).
+/// Exact GELU, x·Φ(x) = x/2·(1 + erf(x/√2)). Give it a tensor nothing else
+/// holds (a layer's output): the CPU path reads the buffer out and back, and
+/// burn-ndarray copies a shared one element by element.
 pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     let device = x.device();
     if !is_plain_cpu(&device) || x.dtype() != DType::F32 {
