@@ -59,6 +59,9 @@ impl Features {
     pub fn row(&self, t: usize) -> &[f32] {
         &self.data[t * self.dim..(t + 1) * self.dim]
     }
+    pub fn row_mut(&mut self, t: usize) -> &mut [f32] {
+        &mut self.data[t * self.dim..(t + 1) * self.dim]
+    }
 }
 
 /// Foot contacts: a foot joint is in contact when its squared displacement to

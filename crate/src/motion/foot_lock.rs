@@ -67,7 +67,7 @@ pub fn lock_feet(skel: &Skeleton, f: &Features) -> Features {
         if d == [0.0; 3] {
             continue;
         }
-        let row = &mut out.data[(t - 1) * f.dim..t * f.dim];
+        let row = out.row_mut(t - 1);
         // The root velocity is stored in frame t's heading, local velocities in frame t−1's.
         let root = qrot(rot[t], d);
         row[1] -= root[0] as f32;

@@ -131,7 +131,7 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
         // the drift of the integrated heading, which turns every joint about the root.
         let (mut with_root, root) = (r.clone(), Layout::new(22).root());
         for t in 0..r.frames() {
-            with_root.data[t * r.dim..(t + 1) * r.dim][root.clone()].copy_from_slice(&c.row(t)[root.clone()]);
+            with_root.row_mut(t)[root.clone()].copy_from_slice(&c.row(t)[root.clone()]);
         }
         local += salad::vae::eval::mpjpe_mm(&with_root, c, 22).0 * p as f64;
         let source = clip.name.trim_start_matches('M').split('_').next().unwrap_or("").to_string();
