@@ -90,16 +90,21 @@ fn the_foot_lock_holds_planted_feet_and_keeps_the_poses() {
     let raw = s.generate(&req("a person walks forward"), &mut none()).unwrap();
     let locked = Salad { foot_lock: true, ..s }.generate(&req("a person walks forward"), &mut none()).unwrap();
     assert!(raw.features.chunks(263).all(|r| r[259..263].iter().all(|&c| c > 0.7)), "the fixture's feet are planted");
-    // Random weights slide the feet by frame-to-frame noise, which the lock's
-    // temporal smoothing (σ = 1 frame) cancels only in part; the exact lock of
-    // a steady slide is tested in motion::foot_lock.
+    // Random weights slide the feet by frame-to-frame noise; the leg pass
+    // pins every planted foot joint where the leg can reach its pin.
     let total = |m| foot_steps(m).iter().sum::<f32>();
     assert!(total(&raw) > 1e-2, "random weights slide the feet");
-    assert!(total(&locked) < 0.8 * total(&raw), "planted feet slide less: {} against {}", total(&locked), total(&raw));
-    // Only the root's horizontal velocity and the local velocities change.
+    assert!(total(&locked) < 0.2 * total(&raw), "planted feet slide less: {} against {}", total(&locked), total(&raw));
+    // The root pass changes the root's horizontal velocity and the local
+    // velocities, the leg pass the knees', ankles' and toes' positions (and
+    // velocities); the rotations, the heading, the height and the labels stay.
+    let legs: Vec<usize> = [4, 5, 7, 8, 10, 11].iter().flat_map(|j| 4 + 3 * (j - 1)..4 + 3 * j).collect();
     for (t, (a, b)) in raw.features.chunks(263).zip(locked.features.chunks(263)).enumerate() {
-        for k in (0..263).filter(|&k| !(1..3).contains(&k) && !(193..259).contains(&k)) {
+        for k in [0, 3].into_iter().chain(67..193).chain(259..263) {
             assert_eq!(a[k], b[k], "feature {k} of frame {t}");
+        }
+        for k in (4..67).filter(|k| !legs.contains(k)) {
+            assert!((a[k] - b[k]).abs() < 1e-4, "position feature {k} of frame {t}: {} against {}", a[k], b[k]);
         }
     }
 }

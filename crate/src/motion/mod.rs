@@ -3,6 +3,7 @@
 
 pub mod features;
 pub mod foot_lock;
+pub mod foot_plant;
 pub mod joint_split;
 pub mod kinematics;
 pub mod normalize;
