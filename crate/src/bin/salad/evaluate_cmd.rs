@@ -141,12 +141,16 @@ struct Row {
     mm_dist: f64,
     diversity: f64,
     label_accuracy: f64,
+    /// [right, of] for each classifier label, in the classifier's order.
+    label_counts: Vec<[usize; 2]>,
     skating_m_s: f64,
 }
 
 /// The split's clips, its chosen captions (one per clip for a repeat) and their text codes.
 struct Split<'a> {
     clips: Vec<&'a Clip>,
+    /// The classifier's content labels.
+    names: Vec<String>,
     labels: Vec<Option<usize>>,
     real: Vec<Vec<f32>>,
 }
@@ -157,6 +161,11 @@ fn row(e: &Evaluator, motions: &[Vec<f32>], joints: &[Vec<Vec<[f64; 3]>>], text:
     let logits = classify_motions(e, &refs, dim, device);
     let labelled: Vec<(usize, &Vec<f32>)> = split.labels.iter().zip(&logits).filter_map(|(l, g)| l.map(|l| (l, g))).collect();
     let right = labelled.iter().filter(|(l, g)| *l == argmax(g)).count();
+    let mut label_counts = vec![[0usize; 2]; split.names.len()];
+    for (l, g) in &labelled {
+        label_counts[*l][0] += usize::from(*l == argmax(g));
+        label_counts[*l][1] += 1;
+    }
     let skating: Vec<_> = joints.iter().map(|j| physics(j, &HUMANML3D, 20.0)).collect();
     Ok(Row {
         r_precision: r_precision(&codes, text, 32, 3, seed),
@@ -164,6 +173,7 @@ fn row(e: &Evaluator, motions: &[Vec<f32>], joints: &[Vec<Vec<[f64; 3]>>], text:
         mm_dist: mm_dist(&codes, text),
         diversity: diversity(&codes, 300.min(codes.len() * (codes.len() - 1) / 2).max(1), seed),
         label_accuracy: right as f64 / labelled.len().max(1) as f64,
+        label_counts,
         skating_m_s: mean(&skating).skating_m_s,
     })
 }
@@ -228,6 +238,7 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
         labels: clips.iter().map(|c| label_of(&labels, &c.name).and_then(|l| ecfg.labels.iter().position(|k| k == l))).collect(),
         real: clips.iter().map(|c| set.normalizer.normalize(&c.features).data).collect(),
         clips,
+        names: ecfg.labels.clone(),
     };
     println!("{} clips of {} ({} with a classifier label); embedding their captions", keep, a.split, split.labels.iter().flatten().count());
     let sents = sentences(&encoder, &split.clips)?;
@@ -312,14 +323,28 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
         format!("MultiModality (w = {}): {mm:.3} over {} prompts × {} motions.", a.guidance, groups.len(), a.mm_repeats)
     };
     let text = format!(
-        "{}\n\n{mm_line} {} clips of the {} split, {} DDIM steps, model {}, evaluator {}.\n",
-        table.join("\n"), keep, a.split, a.steps, a.model.display(), a.evaluator.display()
+        "{}\n\n{mm_line} {} clips of the {} split, {} DDIM steps, model {}, evaluator {}.\n\n{}",
+        table.join("\n"), keep, a.split, a.steps, a.model.display(), a.evaluator.display(),
+        by_label(&split.names, &real_rows[0], &gen_rows, how)
     );
     println!("{text}");
     write_outputs(&a.out, &text, &serde_json::json!({
         "split": a.split, "clips": keep, "steps": a.steps, "guidance": a.guidance, "model": a.model.display().to_string(),
         "real": real_rows, "real_foot_lock": real_locked, "generated": gen_rows, "generated_no_foot_lock": raw_rows, "foot_lock": lock, "ablation": by_weight, "multimodality": mm, "fid_floor": fid_floor,
     }))
+}
+
+/// Label accuracy per content label: real motions, and generated ones over every repeat.
+fn by_label(names: &[String], real: &Row, generated: &[Row], how: &str) -> String {
+    let pct = |[right, of]: [usize; 2]| if of == 0 { "-".to_string() } else { format!("{:.0} %", 100.0 * right as f64 / of as f64) };
+    let mut lines = vec![format!("| content label | clips | real | generated, {how} (all repeats) |\n|---|---|---|---|")];
+    for (k, name) in names.iter().enumerate() {
+        let g = generated.iter().fold([0, 0], |a, r| [a[0] + r.label_counts[k][0], a[1] + r.label_counts[k][1]]);
+        if real.label_counts[k][1] > 0 {
+            lines.push(format!("| {name} | {} | {} | {} |", real.label_counts[k][1], pct(real.label_counts[k]), pct(g)));
+        }
+    }
+    lines.join("\n") + "\n"
 }
 
 fn write_outputs(dir: &Path, table: &str, json: &serde_json::Value) -> Result<(), String> {
