@@ -146,9 +146,13 @@ pub fn plant_feet(skel: &Skeleton, joints: &mut [Pose], planted: &[[bool; 4]]) {
             let (knee, ankle_at) = two_bone(hip, knee, ankle, target);
             // An unpinned toe rides with the ankle; a pinned one is aimed at.
             let aim = add(toe_target, scale(sub(ankle_at, ankle), 1.0 - wt));
-            p[leg.knee] = knee;
-            p[leg.ankle] = ankle_at;
-            p[leg.toe] = aim_toe(ankle_at, aim, foot, toe[1].min(0.0));
+            let toe_at = aim_toe(ankle_at, aim, foot, toe[1].min(0.0));
+            // A degenerate leg (a zero-length bone) has no direction to solve along: keep it.
+            if [knee, ankle_at, toe_at].iter().flatten().all(|v| v.is_finite()) {
+                p[leg.knee] = knee;
+                p[leg.ankle] = ankle_at;
+                p[leg.toe] = toe_at;
+            }
         }
     }
 }
@@ -250,6 +254,19 @@ mod tests {
         assert!(toe[2] > 0.1, "still pointing forward: {toe:?}");
         let free = aim_toe([0.0, 0.08, 0.0], [0.0, 0.08, 1.0], 0.14, 0.0);
         assert!(norm(sub(free, [0.0, 0.08, 0.14])) < 1e-12);
+    }
+
+    #[test]
+    fn a_zero_length_foot_gives_no_nan() {
+        let mut joints = vec![rest(); 5]; // the middle frame sits at the mean: a zero offset
+        let [ankle, toe] = HUMANML3D.feet_left;
+        for (t, p) in joints.iter_mut().enumerate() {
+            p[ankle][2] += 0.01 * t as f64;
+            p[toe] = p[ankle];
+        }
+        plant_feet(&HUMANML3D, &mut joints, &vec![[true; 4]; 5]);
+        assert!(joints.iter().flatten().flatten().all(|v| v.is_finite()), "no NaN from a zero-length foot");
+        assert!(joints.iter().all(|p| norm(sub(p[toe], p[ankle])) < 1e-12), "the foot keeps its zero length");
     }
 
     #[test]
