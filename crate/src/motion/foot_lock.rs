@@ -94,8 +94,7 @@ pub fn lock_root(skel: &Skeleton, f: &Features) -> Features {
     }
     let joints = recover_from_ric(f, nj);
     let (rot, _) = recover_root(f);
-    // The contact labels' order: [left a, left b, right a, right b].
-    let feet = [skel.feet_left[0], skel.feet_left[1], skel.feet_right[0], skel.feet_right[1]];
+    let feet = skel.contact_joints;
     let (contact, vel) = (layout.contact(), layout.vel());
     // Row t−1 holds the step from frame t−1 to t (and its contact labels).
     let mut fix = vec![[0.0; 3]; f.frames()];

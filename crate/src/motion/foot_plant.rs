@@ -38,11 +38,11 @@ fn legs(skel: &Skeleton) -> [Leg; 2] {
     [leg(skel.feet_left), leg(skel.feet_right)]
 }
 
-/// Which of the four foot joints ([left ankle, left toe, right ankle, right
-/// toe]) are planted at each frame: labelled so (`labels[t]`, in [0, 1]),
-/// or low and slow.
+/// Which of the four foot joints (`skel.contact_joints`, the contact
+/// labels' order) are planted at each frame: labelled so (`labels[t]`, in
+/// [0, 1]), or low and slow.
 pub fn planted(skel: &Skeleton, joints: &[Pose], labels: &[[f32; 4]], fps: f64) -> Vec<[bool; 4]> {
-    let feet = [skel.feet_left[0], skel.feet_left[1], skel.feet_right[0], skel.feet_right[1]];
+    let feet = skel.contact_joints;
     (0..joints.len())
         .map(|t| {
             let next = &joints[(t + 1).min(joints.len() - 1)];

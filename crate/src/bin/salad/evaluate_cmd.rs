@@ -160,12 +160,12 @@ fn row(e: &Evaluator, motions: &[Vec<f32>], joints: &[Vec<Vec<[f64; 3]>>], text:
     let codes = embed_motions(e, &refs, dim, device);
     let logits = classify_motions(e, &refs, dim, device);
     let labelled: Vec<(usize, &Vec<f32>)> = split.labels.iter().zip(&logits).filter_map(|(l, g)| l.map(|l| (l, g))).collect();
-    let right = labelled.iter().filter(|(l, g)| *l == argmax(g)).count();
     let mut label_counts = vec![[0usize; 2]; split.names.len()];
     for (l, g) in &labelled {
         label_counts[*l][0] += usize::from(*l == argmax(g));
         label_counts[*l][1] += 1;
     }
+    let right: usize = label_counts.iter().map(|c| c[0]).sum();
     let skating: Vec<_> = joints.iter().map(|j| physics(j, &HUMANML3D, 20.0)).collect();
     Ok(Row {
         r_precision: r_precision(&codes, text, 32, 3, seed),
