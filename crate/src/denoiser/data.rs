@@ -23,6 +23,22 @@ pub struct LatentClip {
     pub captions: Vec<String>,
 }
 
+impl LatentClip {
+    /// The largest |μ| + 3σ over the clip: how far out its posterior reaches
+    /// (NaN if any value is).
+    pub fn reach(&self) -> f32 {
+        self.mu.iter().zip(&self.logvar).map(|(m, lv)| m.abs() + 3.0 * (0.5 * lv).exp()).fold(0.0, |a, v| if v > a || v.is_nan() { v } else { a })
+    }
+}
+
+/// Indices of the clips whose posterior reaches past `limit` (max |μ| + 3σ;
+/// about 3 under the prior) or is not finite: a broken take (a 180° flip in
+/// one frame) can encode to σ in the thousands, and its v-target then
+/// dominates whatever batch draws it.
+pub fn far_from_prior(clips: &[LatentClip], limit: f32) -> Vec<usize> {
+    clips.iter().enumerate().filter(|(_, c)| !(c.reach() <= limit)).map(|(i, _)| i).collect()
+}
+
 /// Encode every clip (cropped to a multiple of 4 frames, at most 196) with the VAE.
 pub fn encode_clips(vae: &Vae, clips: &[Clip], normalizer: &Normalizer, device: &Device) -> Result<Vec<LatentClip>, String> {
     let dim = normalizer.dim();
@@ -37,6 +53,38 @@ pub fn encode_clips(vae: &Vae, clips: &[Clip], normalizer: &Normalizer, device: 
             Ok(LatentClip { frames: n / 4, mu: v(mu)?, logvar: v(logvar)?, captions: c.captions.iter().map(|l| l.caption.clone()).collect() })
         })
         .collect()
+}
+
+/// How far a set of encoded clips sits from the prior N(0, I): the
+/// denoiser's v-target scales with |z|, so one clip with a posterior far out
+/// gives single batches a loss hundreds of times the rest.
+#[derive(Debug, Clone)]
+pub struct LatentStats {
+    /// Root mean square of the posterior means, and mean posterior σ.
+    pub mu_rms: f32,
+    pub sigma_mean: f32,
+    /// Clips by their largest |μ| + 3σ, largest first: (clip index, that value).
+    pub worst: Vec<(usize, f32)>,
+}
+
+impl LatentStats {
+    pub fn of(clips: &[LatentClip], top: usize) -> Self {
+        let (mut sq, mut sig, mut n) = (0f64, 0f64, 0usize);
+        let mut worst: Vec<(usize, f32)> = clips
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                for (&m, &lv) in c.mu.iter().zip(&c.logvar) {
+                    (sq, sig, n) = (sq + (m as f64).powi(2), sig + (0.5 * lv).exp() as f64, n + 1);
+                }
+                (i, c.reach())
+            })
+            .collect();
+        worst.sort_by(|a, b| b.1.total_cmp(&a.1));
+        worst.truncate(top);
+        let n = n.max(1) as f64;
+        LatentStats { mu_rms: (sq / n).sqrt() as f32, sigma_mean: (sig / n) as f32, worst }
+    }
 }
 
 /// A training batch.
@@ -122,6 +170,24 @@ mod tests {
 
     fn clip(frames: usize) -> LatentClip {
         LatentClip { frames, mu: vec![0.0; frames * 7], logvar: vec![0.0; frames * 7], captions: vec![format!("{frames}")] }
+    }
+
+    #[test]
+    fn latent_stats_find_the_clip_far_from_the_prior() {
+        let mut clips: Vec<LatentClip> = (10..14).map(clip).collect();
+        clips[2].mu[5] = -40.0;
+        clips[1].logvar[0] = 2.0f32.ln() * 2.0; // σ = 2
+        let s = LatentStats::of(&clips, 2);
+        assert_eq!(s.worst[0].0, 2);
+        assert!((s.worst[0].1 - 43.0).abs() < 1e-4, "{s:?}");
+        assert_eq!(s.worst[1], (1, 6.0));
+        let n = (10..14).map(|f| f * 7).sum::<usize>() as f32;
+        assert!((s.mu_rms - (1600.0 / n).sqrt()).abs() < 1e-4);
+        assert!(s.sigma_mean > 1.0 && s.sigma_mean < 1.0 + 1.0 / n + 1e-5);
+        assert_eq!(far_from_prior(&clips, 10.0), vec![2]);
+        clips[0].logvar[3] = f32::NAN;
+        assert_eq!(far_from_prior(&clips, 50.0), vec![0]);
+        assert!(far_from_prior(&clips, f32::INFINITY) == vec![0], "NaN is never near");
     }
 
     #[test]

@@ -5,7 +5,7 @@ use clap::Args;
 use salad::data::loader::load_split;
 use salad::evaluation::metrics::fid;
 use salad::evaluation::physics::{mean, physics, PhysicsStats};
-use salad::evaluation::train::embed_motions;
+use salad::evaluation::train::{argmax, classify_motions, embed_motions};
 use salad::evaluation::Evaluator;
 use salad::motion::{lock_feet, recover_from_ric, Features, Layout};
 use salad::pipeline::{GenerateRequest, Salad};
@@ -165,6 +165,30 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
         let floor = codes(train.clips.iter().map(|c| norm(&c.features)).collect());
         let (f, floor) = (fid(&real, &rec)?, fid(&floor, &real)?);
         println!("reconstruction FID {f:.4} over {} clips (real train vs real {}: {floor:.4})", long.len(), a.split);
+        // The classifier's view: a VAE that smooths a wave into a raise loses the label
+        // before the denoiser is involved, so this bounds the generated label accuracy.
+        let labels = salad::data::loader::load_labels(&a.dataset)?;
+        let truth: Vec<Option<usize>> = long.iter().map(|&i| salad::data::loader::label_of(&labels, &data.clips[i].name).and_then(|l| ecfg.labels.iter().position(|k| k == l))).collect();
+        let classify = |fs: Vec<Vec<f32>>| classify_motions(e, &fs.iter().map(Vec::as_slice).collect::<Vec<_>>(), ecfg.feature_dim, &device);
+        let real_pred = classify(long.iter().map(|&i| norm(&salad::motion::Features { dim: clips[i].dim, data: clips[i].data[..recon[i].data.len()].to_vec() })).collect());
+        let rec_pred = classify(long.iter().map(|&i| norm(&recon[i])).collect());
+        let (mut per_label, mut n) = (std::collections::BTreeMap::<&str, [usize; 3]>::new(), [0usize; 3]);
+        for ((t, r), g) in truth.iter().zip(&real_pred).zip(&rec_pred) {
+            if let Some(t) = *t {
+                let c = per_label.entry(ecfg.labels[t].as_str()).or_default();
+                let add = [1, usize::from(argmax(r) == t), usize::from(argmax(g) == t)];
+                (0..3).for_each(|k| (c[k], n[k]) = (c[k] + add[k], n[k] + add[k]));
+            }
+        }
+        let acc = |k: usize| n[k] as f64 / n[0].max(1) as f64;
+        println!("label accuracy over {} labelled clips: real {:.3}, reconstructed {:.3}", n[0], acc(1), acc(2));
+        let lost: Vec<String> = per_label.iter().filter(|(_, c)| c[2] + 2 <= c[1]).map(|(l, c)| format!("{l} {}/{} -> {}/{}", c[1], c[0], c[2], c[0])).collect();
+        if !lost.is_empty() {
+            println!("  labels the reconstruction loses (real -> reconstructed right): {}", lost.join(", "));
+        }
+        json["label_accuracy_real"] = serde_json::json!(acc(1));
+        json["label_accuracy_reconstructed"] = serde_json::json!(acc(2));
+        json["label_counts_of_real_reconstructed"] = serde_json::json!(per_label);
         json["fid"] = serde_json::json!(f);
         json["fid_floor_train_vs_split"] = serde_json::json!(floor);
         json["evaluator"] = serde_json::json!(a.evaluator.display().to_string());

@@ -141,8 +141,8 @@ struct Row {
     mm_dist: f64,
     diversity: f64,
     label_accuracy: f64,
-    /// [right, of] for each classifier label, in the classifier's order.
-    label_counts: Vec<[usize; 2]>,
+    /// Confusion counts [true label][predicted label], in the classifier's order.
+    confusion: Vec<Vec<usize>>,
     skating_m_s: f64,
 }
 
@@ -160,12 +160,11 @@ fn row(e: &Evaluator, motions: &[Vec<f32>], joints: &[Vec<Vec<[f64; 3]>>], text:
     let codes = embed_motions(e, &refs, dim, device);
     let logits = classify_motions(e, &refs, dim, device);
     let labelled: Vec<(usize, &Vec<f32>)> = split.labels.iter().zip(&logits).filter_map(|(l, g)| l.map(|l| (l, g))).collect();
-    let mut label_counts = vec![[0usize; 2]; split.names.len()];
+    let mut confusion = vec![vec![0usize; split.names.len()]; split.names.len()];
     for (l, g) in &labelled {
-        label_counts[*l][0] += usize::from(*l == argmax(g));
-        label_counts[*l][1] += 1;
+        confusion[*l][argmax(g)] += 1;
     }
-    let right: usize = label_counts.iter().map(|c| c[0]).sum();
+    let right: usize = (0..confusion.len()).map(|k| confusion[k][k]).sum();
     let skating: Vec<_> = joints.iter().map(|j| physics(j, &HUMANML3D, 20.0)).collect();
     Ok(Row {
         r_precision: r_precision(&codes, text, 32, 3, seed),
@@ -173,7 +172,7 @@ fn row(e: &Evaluator, motions: &[Vec<f32>], joints: &[Vec<Vec<[f64; 3]>>], text:
         mm_dist: mm_dist(&codes, text),
         diversity: diversity(&codes, 300.min(codes.len() * (codes.len() - 1) / 2).max(1), seed),
         label_accuracy: right as f64 / labelled.len().max(1) as f64,
-        label_counts,
+        confusion,
         skating_m_s: mean(&skating).skating_m_s,
     })
 }
@@ -222,6 +221,9 @@ fn fmt(name: &str, rows: &[&Row]) -> String {
 }
 
 pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
+    if a.repeats == 0 {
+        return Err("--repeats must be at least 1 (the real rows come with every run)".into());
+    }
     let device = Device::flex();
     let (e, ecfg) = Evaluator::load_bytes(&std::fs::read(&a.evaluator).map_err(|x| format!("{}: {x} (train one: salad train-evaluator)", a.evaluator.display()))?, &device)?;
     let mut s = Salad::load_dir(&a.model, &device).map_err(|x| x.to_string())?;
@@ -253,7 +255,7 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
     let real_codes = embed_motions(&e, &split.real.iter().map(Vec::as_slice).collect::<Vec<_>>(), dim, &device);
     let fid_floor = fid(&train_codes, &real_codes)?;
     let mut real_rows = Vec::new();
-    for rep in 0..a.repeats.max(1) {
+    for rep in 0..a.repeats {
         let mut r = row(&e, &split.real, &real_joints, &text_codes(&captions(rep)), &split, &real_codes, rep as u64, dim, &device)?;
         r.fid = fid_floor; // real test against real train: the floor the data sets
         real_rows.push(r);
@@ -269,12 +271,12 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
         }).collect()
     };
     let weights: Vec<f64> = a.ablation.split(',').filter(|t| !t.trim().is_empty()).map(|t| t.trim().parse::<f64>().map_err(|_| format!("--ablation: {t:?} is not a number"))).collect::<Result<_, _>>()?;
-    let total = keep * (a.repeats.max(1) + weights.iter().filter(|&&w| w != a.guidance).count()) + a.mm_prompts.min(keep) * a.mm_repeats;
+    let total = keep * (a.repeats + weights.iter().filter(|&&w| w != a.guidance).count()) + a.mm_prompts.min(keep) * a.mm_repeats;
     let bar = indicatif::ProgressBar::new(total as u64);
     bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} motions [{elapsed}<{eta}]").unwrap());
     let (mut gen_rows, mut raw_rows) = (Vec::new(), Vec::new());
     let mut by_weight: BTreeMap<String, Row> = BTreeMap::new();
-    for rep in 0..a.repeats.max(1) {
+    for rep in 0..a.repeats {
         let caps = captions(rep);
         let g = generate(&s, &requests(rep, a.guidance, &caps), a.batch, &bar)?;
         let score = |(f, j): Views| row(&e, &f, &j, &text_codes(&caps), &split, &real_codes, rep as u64, dim, &device);
@@ -334,14 +336,21 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
     }))
 }
 
-/// Label accuracy per content label: real motions, and generated ones over every repeat.
+/// Label accuracy per content label, real motions and generated ones over
+/// every repeat, with the label each is most often mistaken for.
 fn by_label(names: &[String], real: &Row, generated: &[Row], how: &str) -> String {
-    let pct = |[right, of]: [usize; 2]| if of == 0 { "-".to_string() } else { format!("{:.0} %", 100.0 * right as f64 / of as f64) };
+    let cell = |row: &[usize], k: usize| {
+        let of: usize = row.iter().sum();
+        let (worst, n) = row.iter().enumerate().filter(|&(j, _)| j != k).max_by_key(|&(_, &n)| n).map_or((k, 0), |(j, &n)| (j, n));
+        let mistaken = if n == 0 { String::new() } else { format!(" (else {}: {n})", names[worst]) };
+        if of == 0 { "-".to_string() } else { format!("{:.0} %{mistaken}", 100.0 * row[k] as f64 / of as f64) }
+    };
     let mut lines = vec![format!("| content label | clips | real | generated, {how} (all repeats) |\n|---|---|---|---|")];
     for (k, name) in names.iter().enumerate() {
-        let g = generated.iter().fold([0, 0], |a, r| [a[0] + r.label_counts[k][0], a[1] + r.label_counts[k][1]]);
-        if real.label_counts[k][1] > 0 {
-            lines.push(format!("| {name} | {} | {} | {} |", real.label_counts[k][1], pct(real.label_counts[k]), pct(g)));
+        let g: Vec<usize> = (0..names.len()).map(|j| generated.iter().map(|r| r.confusion[k][j]).sum()).collect();
+        let of: usize = real.confusion[k].iter().sum();
+        if of > 0 {
+            lines.push(format!("| {name} | {of} | {} | {} |", cell(&real.confusion[k], k), cell(&g, k)));
         }
     }
     lines.join("\n") + "\n"
@@ -353,4 +362,24 @@ fn write_outputs(dir: &Path, table: &str, json: &serde_json::Value) -> Result<()
     std::fs::write(dir.join("metrics.json"), serde_json::to_vec_pretty(json).unwrap()).map_err(|e| e.to_string())?;
     println!("wrote {} and metrics.json", dir.join("metrics.md").display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(confusion: Vec<Vec<usize>>) -> Row {
+        Row { r_precision: vec![], fid: 0.0, mm_dist: 0.0, diversity: 0.0, label_accuracy: 0.0, confusion, skating_m_s: 0.0 }
+    }
+
+    #[test]
+    fn by_label_names_the_label_each_is_mistaken_for() {
+        let names: Vec<String> = ["raise", "wave", "unseen"].map(String::from).to_vec();
+        let real = row(vec![vec![4, 0, 0], vec![3, 1, 0], vec![0, 0, 0]]);
+        let generated = [row(vec![vec![2, 2, 0], vec![1, 3, 0], vec![0; 3]]), row(vec![vec![4, 0, 0], vec![4, 0, 0], vec![0; 3]])];
+        let t = by_label(&names, &real, &generated, "lock");
+        assert!(t.contains("| raise | 4 | 100 % | 75 % (else wave: 2) |"), "{t}");
+        assert!(t.contains("| wave | 4 | 25 % (else raise: 3) | 38 % (else raise: 5) |"), "{t}");
+        assert!(!t.contains("unseen"), "a label without test clips has no row: {t}");
+    }
 }

@@ -124,6 +124,10 @@ pub struct DenoiserArgs {
     /// every this many steps (0: never).
     #[arg(long, default_value_t = 2000)]
     pub sample_every: usize,
+    /// Leave out of training and validation the clips whose VAE posterior
+    /// reaches past this (max |mu| + 3 sigma; the prior's is about 3).
+    #[arg(long, default_value_t = 50.0)]
+    pub max_latent: f32,
 }
 
 /// Prompts rendered at checkpoints: two phrased like the captions, one not.
@@ -206,8 +210,16 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
         }
     };
     let norm = &train_set.normalizer;
-    let train_lat = encode_clips(&vae, &train_set.clips, norm, &device)?;
-    let val_lat = encode_clips(&vae, &val_set.clips, norm, &device)?;
+    let (train_lat, train_names, dropped) = far_posteriors_out(encode_clips(&vae, &train_set.clips, norm, &device)?, &train_set.clips, a.max_latent);
+    let (val_lat, _, val_dropped) = far_posteriors_out(encode_clips(&vae, &val_set.clips, norm, &device)?, &val_set.clips, a.max_latent);
+    let stats = salad::denoiser::data::LatentStats::of(&train_lat, 3);
+    println!("training latents: rms of posterior means {:.3}, mean posterior sigma {:.3}", stats.mu_rms, stats.sigma_mean);
+    for (name, reach) in dropped.iter().chain(&val_dropped) {
+        println!("  left out {name}: its posterior reaches {reach:.1} (max |mu| + 3 sigma; --max-latent {})", a.max_latent);
+    }
+    for (i, reach) in &stats.worst {
+        println!("  farthest kept: {} ({reach:.1})", train_names[*i]);
+    }
     let cfg = DenoiserTrainConfig {
         denoiser: DenoiserConfig { latent_dim: vae.config.latent_dim, text_dim: encoder.hidden_size(), ..dcfg },
         seed: a.seed,
@@ -240,6 +252,19 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
         })?;
     }
     Ok(())
+}
+
+/// Leave out the clips whose posterior reaches past `limit`
+/// ([`salad::denoiser::data::far_from_prior`]): the kept clips with their
+/// names, and the names and reach of those left out.
+fn far_posteriors_out(mut lat: Vec<salad::denoiser::data::LatentClip>, clips: &[salad::data::loader::Clip], limit: f32) -> (Vec<salad::denoiser::data::LatentClip>, Vec<String>, Vec<(String, f32)>) {
+    let far = salad::denoiser::data::far_from_prior(&lat, limit);
+    let dropped = far.iter().map(|&i| (clips[i].name.clone(), lat[i].reach())).collect();
+    let names = (0..lat.len()).filter(|i| !far.contains(i)).map(|i| clips[i].name.clone()).collect();
+    for &i in far.iter().rev() {
+        lat.remove(i);
+    }
+    (lat, names, dropped)
 }
 
 /// The weights a run started from, for its `train_config.json`: `--init`, or on
