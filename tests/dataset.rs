@@ -110,3 +110,15 @@ fn builds_deterministically_and_reports_bad_takes() {
         std::fs::remove_dir_all(d).unwrap();
     }
 }
+
+#[test]
+fn a_take_that_begins_with_its_rest_pose_loses_that_frame() {
+    // cmu-mocap's 74_04 stores one frame with every rotation at zero, turned 180° from
+    // the take, before the motion: kept, it gave the VAE an input 166 σ out.
+    let take = all_clips(&shared()).unwrap().into_iter().find(|c| c.take == "cmu_74_04").expect("cmu_74_04 in the shared data");
+    let poses = salad::data::convert::convert_clip(&take).unwrap();
+    let step = |t: usize| poses[t].iter().zip(&poses[t + 1]).map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt()).fold(0.0, f64::max);
+    // At 20 fps a joint of this step-and-kick moves at most ~0.3 m a frame; the flip moved one 1 m and more.
+    let first = step(0);
+    assert!(first < 0.3, "the first frame jumps {first:.2} m to the next");
+}

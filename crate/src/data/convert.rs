@@ -13,10 +13,49 @@ pub fn convert_clip(clip: &SourceClip) -> Result<Vec<Pose>, String> {
     let rig = detect_rig(&m).map_err(|e| format!("{}: {e}", clip.path.display()))?;
     let fps = clip.fps.unwrap_or(1.0 / m.frame_time);
     let mut joints = rig.map(&m)?;
+    joints.drain(..leading_rest_frames(&joints));
     let cut = (clip.trim_end * fps).round() as usize;
     joints.truncate(joints.len().saturating_sub(cut));
     if joints.iter().flatten().flatten().any(|v| !v.is_finite()) {
         return Err(format!("{}: positions contain NaN", clip.path.display()));
     }
     Ok(resample(&joints, fps, FPS))
+}
+
+/// A joint moving this far (metres) in one source frame is not motion capture.
+const JUMP: f64 = 0.1;
+
+/// Leading frames that jump to the next one: a rest pose stored before the
+/// motion (cmu-mocap's ASF takes 74_04 and 75_xx begin with every rotation
+/// at zero, one frame before the take; 74_04 turns 180° there, and its
+/// features then reach 166 σ, which the VAE encodes to a posterior
+/// thousands of σ out). A jump is a joint moving more than `JUMP` in a frame
+/// and more than 5× as far as in the frame after; at most 3 are dropped.
+pub fn leading_rest_frames(joints: &[Pose]) -> usize {
+    let step = |t: usize| joints[t].iter().zip(&joints[t + 1]).map(|(a, b)| crate::motion::quat::norm(crate::motion::quat::sub(*b, *a))).fold(0.0, f64::max);
+    let mut n = 0;
+    while n < 3 && n + 2 < joints.len() && step(n) > JUMP && step(n) > 5.0 * step(n + 1) {
+        n += 1;
+    }
+    n
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_rest_pose_before_the_motion_is_dropped_and_motion_is_kept() {
+        // A walk: the root moves 2 cm a frame, the feet swing 3 cm.
+        let walk: Vec<Pose> = (0..20).map(|t| (0..22).map(|j| [0.02 * t as f64, j as f64 * 0.1, if j % 2 == 0 { 0.03 * (t % 4) as f64 } else { 0.0 }]).collect()).collect();
+        assert_eq!(leading_rest_frames(&walk), 0);
+        // The same take behind a rest pose turned 180° about y.
+        let mut take = vec![walk[0].iter().map(|p| [-p[0], p[1], -p[2] + 0.3]).collect::<Pose>()];
+        take.extend(walk.iter().cloned());
+        assert_eq!(leading_rest_frames(&take), 1);
+        // A fast start (a dash, 12 cm a frame from the first frame on) is motion.
+        let dash: Vec<Pose> = (0..20).map(|t| (0..22).map(|j| [0.12 * t as f64, j as f64 * 0.1, 0.0]).collect()).collect();
+        assert_eq!(leading_rest_frames(&dash), 0);
+        assert_eq!(leading_rest_frames(&take[..2]), 0, "too short to judge");
+    }
 }

@@ -7,6 +7,7 @@ use salad::evaluation::metrics::{diversity, fid, mean_interval, mm_dist, multimo
 use salad::evaluation::physics::{mean, physics};
 use salad::evaluation::train::{argmax, classify_motions, embed_motions, embed_sentences, sentence_table, train, EvalClip, EvaluatorTrainConfig};
 use salad::evaluation::{Evaluator, EvaluatorConfig};
+use salad::motion::normalize::Normalizer;
 use salad::motion::{lock_feet, recover_from_ric, Features};
 use salad::pipeline::{GenerateRequest, Salad};
 use salad::text::TextEncoder;
@@ -197,13 +198,15 @@ fn generate(s: &Salad, rs: &[GenerateRequest], batch: usize, bar: &indicatif::Pr
     Ok(out)
 }
 
-/// The views of motions, with or without the foot lock.
-fn views(s: &Salad, motions: &[Features], foot_lock: bool) -> Views {
+/// The views of motions, with or without the foot lock: normalised by the
+/// dataset's statistics, as the real motions are (the model's own may be
+/// those of an older build of the dataset).
+fn views(norm: &Normalizer, motions: &[Features], foot_lock: bool) -> Views {
     motions
         .iter()
         .map(|f| {
             let f = if foot_lock { lock_feet(&HUMANML3D, f) } else { f.clone() };
-            (s.normalizer.normalize(&f).data, recover_from_ric(&f, 22))
+            (norm.normalize(&f).data, recover_from_ric(&f, 22))
         })
         .unzip()
 }
@@ -231,6 +234,10 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
     let lock = !a.no_foot_lock;
     let encoder = TextEncoder::from_dir(&a.text_encoder, &device).map_err(|x| x.to_string())?;
     let (set, train_set) = (load_split(&a.dataset, &a.split, 40)?, load_split(&a.dataset, "train", 40)?);
+    let drift = s.normalizer.std.iter().zip(&set.normalizer.std).map(|(m, d)| (m / d - 1.0).abs()).fold(0.0, f32::max);
+    if drift > 1e-4 {
+        println!("note: the model's feature statistics differ from the dataset's (std up to {:.1} %): the dataset was built by another version; the evaluator reads every motion with the dataset's", 100.0 * drift);
+    }
     let labels = load_labels(&a.dataset)?;
     let dim = ecfg.feature_dim;
     let n = set.clips.len();
@@ -262,7 +269,7 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
     }
     // The foot lock on real motion: what it changes where nothing slides.
     let real_features: Vec<Features> = split.clips.iter().map(|c| c.features.clone()).collect();
-    let (rf, rj) = views(&s, &real_features, true);
+    let (rf, rj) = views(&set.normalizer, &real_features, true);
     let real_locked = row(&e, &rf, &rj, &text_codes(&captions(0)), &split, &train_codes, 0, dim, &device)?;
     let frames = |c: &Clip| (c.features.frames().clamp(s.limits.min_frames, s.limits.max_frames) / 4) * 4;
     let requests = |rep: usize, w: f64, caps: &[&str]| -> Vec<GenerateRequest> {
@@ -280,9 +287,9 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
         let caps = captions(rep);
         let g = generate(&s, &requests(rep, a.guidance, &caps), a.batch, &bar)?;
         let score = |(f, j): Views| row(&e, &f, &j, &text_codes(&caps), &split, &real_codes, rep as u64, dim, &device);
-        let r = score(views(&s, &g, lock))?;
+        let r = score(views(&set.normalizer, &g, lock))?;
         if lock {
-            raw_rows.push(score(views(&s, &g, false))?);
+            raw_rows.push(score(views(&set.normalizer, &g, false))?);
         }
         if rep == 0 {
             by_weight.insert(format!("{}", a.guidance), r.clone());
@@ -291,14 +298,14 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
     }
     for &w in weights.iter().filter(|&&w| w != a.guidance) {
         let caps = captions(0);
-        let (f, j) = views(&s, &generate(&s, &requests(0, w, &caps), a.batch, &bar)?, lock);
+        let (f, j) = views(&set.normalizer, &generate(&s, &requests(0, w, &caps), a.batch, &bar)?, lock);
         by_weight.insert(format!("{w}"), row(&e, &f, &j, &text_codes(&caps), &split, &real_codes, 0, dim, &device)?);
     }
     // MultiModality: one prompt, several seeds.
     let mut groups = Vec::new();
     for (i, c) in split.clips.iter().take(a.mm_prompts).enumerate() {
         let rs: Vec<GenerateRequest> = (0..a.mm_repeats).map(|k| GenerateRequest { prompt: c.captions[0].caption.clone(), frames: frames(c), steps: a.steps, guidance: a.guidance, seed: (7_000_000 + i * 1000 + k) as u64 }).collect();
-        let (f, _) = views(&s, &generate(&s, &rs, a.batch, &bar)?, lock);
+        let (f, _) = views(&set.normalizer, &generate(&s, &rs, a.batch, &bar)?, lock);
         groups.push(embed_motions(&e, &f.iter().map(Vec::as_slice).collect::<Vec<_>>(), dim, &device));
     }
     bar.finish_and_clear();
