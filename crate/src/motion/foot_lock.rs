@@ -23,9 +23,6 @@ use super::quat::*;
 use super::recover_from_ric;
 use crate::skeleton::Skeleton;
 
-/// Frames per second of the features (HumanML3D's 20).
-const FPS: f64 = 20.0;
-
 /// Contact label values map to lock weights linearly from `LOW` (free) to
 /// `HIGH` (locked): decoded labels are soft, and a hard 0.5 threshold would
 /// switch the correction on and off at flickering labels.
@@ -55,7 +52,7 @@ pub fn lock_feet(skel: &Skeleton, f: &Features) -> Features {
             [c[0], c[1], c[2], c[3]]
         })
         .collect();
-    let flags = planted(skel, &joints, &labels, FPS);
+    let flags = planted(skel, &joints, &labels);
     plant_feet(skel, &mut joints, &flags);
     with_positions(&rooted, &joints, nj)
 }

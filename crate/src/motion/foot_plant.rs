@@ -12,12 +12,14 @@ use super::kinematics::Pose;
 use super::quat::*;
 use crate::skeleton::Skeleton;
 
-/// A foot joint lower than this (metres) and slower than `PLANT_SPEED` is
-/// planted whatever its label says: a foot that drags along the floor is
-/// in contact, and sliding.
+/// A foot joint lower than this (metres) is planted whatever its label or
+/// speed says: a foot at the floor is in contact, and if it moves it slides.
+/// (Planting only those slower than 0.9 m/s, the dataset's contact rule,
+/// left generated runs and dashes skating: their feet touch down for a
+/// frame or two while still moving at 2-3 m/s. On 150 training clips the
+/// leg pass then left 0.126 m/s of skating, real motion 0.096; planting
+/// every low foot leaves 0.084, jitter 123 → 124 m/s³.)
 pub const PLANT_HEIGHT: f64 = 0.05;
-/// Metres per second; the dataset's contact labels use 0.9 (√0.002 m a frame at 20 fps).
-pub const PLANT_SPEED: f64 = 0.9;
 /// Frames either side of a planted run over which its pin fades out.
 const FADE: usize = 3;
 
@@ -40,19 +42,10 @@ fn legs(skel: &Skeleton) -> [Leg; 2] {
 
 /// Which of the four foot joints (`skel.contact_joints`, the contact
 /// labels' order) are planted at each frame: labelled so (`labels[t]`, in
-/// [0, 1]), or low and slow.
-pub fn planted(skel: &Skeleton, joints: &[Pose], labels: &[[f32; 4]], fps: f64) -> Vec<[bool; 4]> {
+/// [0, 1]), or lower than `PLANT_HEIGHT`.
+pub fn planted(skel: &Skeleton, joints: &[Pose], labels: &[[f32; 4]]) -> Vec<[bool; 4]> {
     let feet = skel.contact_joints;
-    (0..joints.len())
-        .map(|t| {
-            let next = &joints[(t + 1).min(joints.len() - 1)];
-            std::array::from_fn(|k| {
-                let (p, q) = (joints[t][feet[k]], next[feet[k]]);
-                let speed = ((q[0] - p[0]).powi(2) + (q[2] - p[2]).powi(2)).sqrt() * fps;
-                labels.get(t).is_some_and(|l| l[k] >= 0.5) || (p[1] < PLANT_HEIGHT && speed < PLANT_SPEED)
-            })
-        })
-        .collect()
+    (0..joints.len()).map(|t| std::array::from_fn(|k| labels.get(t).is_some_and(|l| l[k] >= 0.5) || joints[t][feet[k]][1] < PLANT_HEIGHT)).collect()
 }
 
 /// For each frame, the horizontal offset that pins one joint's planted run
@@ -214,7 +207,7 @@ mod tests {
             .collect();
         let before = joints.clone();
         let labels: Vec<[f32; 4]> = (0..30).map(|t| [(t <= 20) as u8 as f32, (t <= 20) as u8 as f32, 1.0, 1.0]).collect();
-        let flags = planted(&HUMANML3D, &joints, &labels, 20.0);
+        let flags = planted(&HUMANML3D, &joints, &labels);
         assert!(flags[5][0] && !flags[25][0] && !flags[25][1], "labelled is planted, lifted is not");
         plant_feet(&HUMANML3D, &mut joints, &flags);
         let slide = |p: &[Pose], j: usize, t: usize| norm(sub([p[t + 1][j][0], 0.0, p[t + 1][j][2]], [p[t][j][0], 0.0, p[t][j][2]]));
@@ -237,13 +230,14 @@ mod tests {
     }
 
     #[test]
-    fn a_low_slow_foot_is_planted_without_a_label() {
+    fn a_low_foot_is_planted_without_a_label_however_fast() {
         let mut joints = vec![rest(); 4];
         let toe = HUMANML3D.feet_left[1];
         assert!(joints[0][toe][1] < PLANT_HEIGHT, "the rest toe is on the floor");
-        joints[2][toe][0] += 0.2; // 4 m/s at 20 fps between frames 1 and 2: swinging, not planted
-        let flags = planted(&HUMANML3D, &joints, &[], 20.0);
-        assert!(flags[0][1] && !flags[1][1], "{flags:?}");
+        joints[2][toe][0] += 0.2; // 4 m/s at 20 fps between frames 1 and 2, along the floor: sliding
+        joints[3][toe][1] += PLANT_HEIGHT; // lifted
+        let flags = planted(&HUMANML3D, &joints, &[]);
+        assert!(flags[0][1] && flags[1][1] && flags[2][1] && !flags[3][1], "{flags:?}");
     }
 
     #[test]

@@ -71,6 +71,12 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), String> {
             bar.inc(1);
         }
         bar.finish_and_clear();
+        // Which clips carry the locked skating: a per-clip mean lets a clip with few
+        // contact frames, all of them fast, weigh as much as a long walk.
+        let mut worst: Vec<usize> = (0..locked.len()).collect();
+        worst.sort_by(|&x, &y| locked[y].skating_m_s.total_cmp(&locked[x].skating_m_s));
+        let listed: Vec<String> = worst.iter().take(8).map(|&i| format!("{} {:.2} m/s ({} of {} foot-frames in contact; real {:.2})", clips[i].name, locked[i].skating_m_s, (locked[i].contact_ratio * 4.0 * (locked[i].frames.max(1) - 1) as f64).round(), 4 * (locked[i].frames.max(1) - 1), stats(&clips[i].features).skating_m_s)).collect();
+        println!("most skating with the foot lock: {}", listed.join(", "));
         let (g, l) = (mean(&gen), mean(&locked));
         table.push(row(&format!("generated ({})", dir.display()), &g));
         table.push(row("generated, foot lock (the default)", &l));
