@@ -2,6 +2,7 @@
 
 use super::retarget::{detect_rig, resample};
 use super::sources::SourceClip;
+use crate::motion::quat::{norm, sub};
 use crate::motion::Pose;
 
 /// HumanML3D's frame rate.
@@ -32,7 +33,7 @@ const JUMP: f64 = 0.1;
 /// thousands of σ out). A jump is a joint moving more than `JUMP` in a frame
 /// and more than 5× as far as in the frame after; at most 3 are dropped.
 pub fn leading_rest_frames(joints: &[Pose]) -> usize {
-    let step = |t: usize| joints[t].iter().zip(&joints[t + 1]).map(|(a, b)| crate::motion::quat::norm(crate::motion::quat::sub(*b, *a))).fold(0.0, f64::max);
+    let step = |t: usize| joints[t].iter().zip(&joints[t + 1]).map(|(a, b)| norm(sub(*b, *a))).fold(0.0, f64::max);
     let mut n = 0;
     while n < 3 && n + 2 < joints.len() && step(n) > JUMP && step(n) > 5.0 * step(n + 1) {
         n += 1;

@@ -44,7 +44,8 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), String> {
     let clips: Vec<_> = set.clips.iter().take(a.max_clips).collect();
     let fps = 20.0;
     let stats = |f: &Features| physics(&recover_from_ric(f, 22), &HUMANML3D, fps);
-    let real = mean(&clips.iter().map(|c| stats(&c.features)).collect::<Vec<_>>());
+    let real_each: Vec<PhysicsStats> = clips.iter().map(|c| stats(&c.features)).collect();
+    let real = mean(&real_each);
     // The foot lock on real motion: how far it moves motion that needs none.
     let real_locked = mean(&clips.iter().map(|c| stats(&lock_feet(&HUMANML3D, &c.features))).collect::<Vec<_>>());
     let mut table = vec![
@@ -75,7 +76,7 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), String> {
         // contact frames, all of them fast, weigh as much as a long walk.
         let mut worst: Vec<usize> = (0..locked.len()).collect();
         worst.sort_by(|&x, &y| locked[y].skating_m_s.total_cmp(&locked[x].skating_m_s));
-        let listed: Vec<String> = worst.iter().take(8).map(|&i| format!("{} {:.2} m/s ({} of {} foot-frames in contact; real {:.2})", clips[i].name, locked[i].skating_m_s, (locked[i].contact_ratio * 4.0 * (locked[i].frames.max(1) - 1) as f64).round(), 4 * (locked[i].frames.max(1) - 1), stats(&clips[i].features).skating_m_s)).collect();
+        let listed: Vec<String> = worst.iter().take(8).map(|&i| format!("{} {:.2} m/s (contact ratio {:.2}; real {:.2})", clips[i].name, locked[i].skating_m_s, locked[i].contact_ratio, real_each[i].skating_m_s)).collect();
         println!("most skating with the foot lock: {}", listed.join(", "));
         let (g, l) = (mean(&gen), mean(&locked));
         table.push(row(&format!("generated ({})", dir.display()), &g));
@@ -164,28 +165,33 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
         // The evaluator reads clips of at least 40 frames, normalised by the dataset's statistics.
         let long: Vec<usize> = (0..clips.len()).filter(|&i| recon[i].frames() >= 40).collect();
         let norm = |f: &salad::motion::Features| data.normalizer.normalize(f).data;
-        let codes = |fs: Vec<Vec<f32>>| embed_motions(e, &fs.iter().map(Vec::as_slice).collect::<Vec<_>>(), ecfg.feature_dim, &device);
-        let real = codes(long.iter().map(|&i| norm(&salad::motion::Features { dim: clips[i].dim, data: clips[i].data[..recon[i].data.len()].to_vec() })).collect());
-        let rec = codes(long.iter().map(|&i| norm(&recon[i])).collect());
+        fn refs(fs: &[Vec<f32>]) -> Vec<&[f32]> {
+            fs.iter().map(Vec::as_slice).collect()
+        }
+        let codes = |fs: &[Vec<f32>]| embed_motions(e, &refs(fs), ecfg.feature_dim, &device);
+        // Real clips cut to the reconstruction's length (whole latent frames).
+        let real_n: Vec<Vec<f32>> = long.iter().map(|&i| norm(&salad::motion::Features { dim: clips[i].dim, data: clips[i].data[..recon[i].data.len()].to_vec() })).collect();
+        let rec_n: Vec<Vec<f32>> = long.iter().map(|&i| norm(&recon[i])).collect();
+        let (real, rec) = (codes(&real_n), codes(&rec_n));
         let train = load_split(&a.dataset, "train", 40)?;
-        let floor = codes(train.clips.iter().map(|c| norm(&c.features)).collect());
+        let floor = codes(&train.clips.iter().map(|c| norm(&c.features)).collect::<Vec<_>>());
         let (f, floor) = (fid(&real, &rec)?, fid(&floor, &real)?);
         println!("reconstruction FID {f:.4} over {} clips (real train vs real {}: {floor:.4})", long.len(), a.split);
         // The classifier's view: a VAE that smooths a wave into a raise loses the label
         // before the denoiser is involved, so this bounds the generated label accuracy.
         let labels = salad::data::loader::load_labels(&a.dataset)?;
         let truth: Vec<Option<usize>> = long.iter().map(|&i| salad::data::loader::label_of(&labels, &data.clips[i].name).and_then(|l| ecfg.labels.iter().position(|k| k == l))).collect();
-        let classify = |fs: Vec<Vec<f32>>| classify_motions(e, &fs.iter().map(Vec::as_slice).collect::<Vec<_>>(), ecfg.feature_dim, &device);
-        let real_pred = classify(long.iter().map(|&i| norm(&salad::motion::Features { dim: clips[i].dim, data: clips[i].data[..recon[i].data.len()].to_vec() })).collect());
-        let rec_pred = classify(long.iter().map(|&i| norm(&recon[i])).collect());
-        let (mut per_label, mut n) = (std::collections::BTreeMap::<&str, [usize; 3]>::new(), [0usize; 3]);
+        let classify = |fs: &[Vec<f32>]| classify_motions(e, &refs(fs), ecfg.feature_dim, &device);
+        let (real_pred, rec_pred) = (classify(&real_n), classify(&rec_n));
+        // Per label: [clips, real right, reconstructed right].
+        let mut per_label = std::collections::BTreeMap::<&str, [usize; 3]>::new();
         for ((t, r), g) in truth.iter().zip(&real_pred).zip(&rec_pred) {
             if let Some(t) = *t {
                 let c = per_label.entry(ecfg.labels[t].as_str()).or_default();
-                let add = [1, usize::from(argmax(r) == t), usize::from(argmax(g) == t)];
-                (0..3).for_each(|k| (c[k], n[k]) = (c[k] + add[k], n[k] + add[k]));
+                *c = [c[0] + 1, c[1] + usize::from(argmax(r) == t), c[2] + usize::from(argmax(g) == t)];
             }
         }
+        let n = per_label.values().fold([0usize; 3], |a, c| [a[0] + c[0], a[1] + c[1], a[2] + c[2]]);
         let acc = |k: usize| n[k] as f64 / n[0].max(1) as f64;
         println!("label accuracy over {} labelled clips: real {:.3}, reconstructed {:.3}", n[0], acc(1), acc(2));
         let lost: Vec<String> = per_label.iter().filter(|(_, c)| c[2] + 2 <= c[1]).map(|(l, c)| format!("{l} {}/{} -> {}/{}", c[1], c[0], c[2], c[0])).collect();

@@ -257,14 +257,17 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
 /// Leave out the clips whose posterior reaches past `limit`
 /// ([`salad::denoiser::data::far_from_prior`]): the kept clips with their
 /// names, and the names and reach of those left out.
-fn far_posteriors_out(mut lat: Vec<salad::denoiser::data::LatentClip>, clips: &[salad::data::loader::Clip], limit: f32) -> (Vec<salad::denoiser::data::LatentClip>, Vec<String>, Vec<(String, f32)>) {
+fn far_posteriors_out(lat: Vec<salad::denoiser::data::LatentClip>, clips: &[salad::data::loader::Clip], limit: f32) -> (Vec<salad::denoiser::data::LatentClip>, Vec<String>, Vec<(String, f32)>) {
     let far = salad::denoiser::data::far_from_prior(&lat, limit);
-    let dropped = far.iter().map(|&i| (clips[i].name.clone(), lat[i].reach())).collect();
-    let names = (0..lat.len()).filter(|i| !far.contains(i)).map(|i| clips[i].name.clone()).collect();
-    for &i in far.iter().rev() {
-        lat.remove(i);
+    let (mut kept, mut names, mut dropped) = (Vec::new(), Vec::new(), Vec::new());
+    for (i, (l, c)) in lat.into_iter().zip(clips).enumerate() {
+        if far.binary_search(&i).is_ok() {
+            dropped.push((c.name.clone(), l.reach()));
+        } else {
+            (kept.push(l), names.push(c.name.clone()));
+        }
     }
-    (lat, names, dropped)
+    (kept, names, dropped)
 }
 
 /// The weights a run started from, for its `train_config.json`: `--init`, or on
