@@ -3,7 +3,9 @@
 //!
 //! - foot skating: mean horizontal speed of a foot joint (ankle, toe) over
 //!   the frames it is in contact, contact meaning within `CONTACT_HEIGHT` of
-//!   the floor (the view of PhysDiff and GMD; sliding feet score high);
+//!   the floor (the view of PhysDiff and GMD; sliding feet score high); also
+//!   over a band twice as wide (`WIDE_CONTACT_HEIGHT`), a view that the foot
+//!   lock, which pins feet within `CONTACT_HEIGHT`, does not define;
 //! - floor penetration: mean depth of the lowest joint below the floor;
 //! - jitter: mean magnitude of the joints' jerk (third difference), which a
 //!   smooth motion keeps small and frame-to-frame noise makes large.
@@ -13,11 +15,15 @@ use serde::Serialize;
 
 /// A foot joint this close to the floor (metres) is in contact.
 pub const CONTACT_HEIGHT: f64 = 0.05;
+/// The wider band of the second skating view (metres).
+pub const WIDE_CONTACT_HEIGHT: f64 = 0.10;
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct PhysicsStats {
     /// Mean horizontal speed of feet in contact, m/s.
     pub skating_m_s: f64,
+    /// The same within `WIDE_CONTACT_HEIGHT`, m/s.
+    pub skating_wide_m_s: f64,
     /// Fraction of foot-frames in contact.
     pub contact_ratio: f64,
     /// Mean penetration of the lowest joint below the floor, mm.
@@ -32,13 +38,17 @@ pub fn physics(joints: &[Vec<[f64; 3]>], skel: &Skeleton, fps: f64) -> PhysicsSt
     let n = joints.len();
     let feet: Vec<usize> = skel.feet_left.iter().chain(&skel.feet_right).copied().collect();
     let (mut slide, mut contacts, mut foot_frames) = (0.0, 0usize, 0usize);
+    let (mut slide_wide, mut contacts_wide) = (0.0, 0usize);
     for t in 1..n {
         for &f in &feet {
             let (a, b) = (joints[t - 1][f], joints[t][f]);
             foot_frames += 1;
-            if a[1].max(b[1]) < CONTACT_HEIGHT {
-                slide += ((b[0] - a[0]).powi(2) + (b[2] - a[2]).powi(2)).sqrt() * fps;
-                contacts += 1;
+            let (height, speed) = (a[1].max(b[1]), ((b[0] - a[0]).powi(2) + (b[2] - a[2]).powi(2)).sqrt() * fps);
+            if height < CONTACT_HEIGHT {
+                (slide, contacts) = (slide + speed, contacts + 1);
+            }
+            if height < WIDE_CONTACT_HEIGHT {
+                (slide_wide, contacts_wide) = (slide_wide + speed, contacts_wide + 1);
             }
         }
     }
@@ -56,6 +66,7 @@ pub fn physics(joints: &[Vec<[f64; 3]>], skel: &Skeleton, fps: f64) -> PhysicsSt
     }
     PhysicsStats {
         skating_m_s: if contacts > 0 { slide / contacts as f64 } else { 0.0 },
+        skating_wide_m_s: if contacts_wide > 0 { slide_wide / contacts_wide as f64 } else { 0.0 },
         contact_ratio: if foot_frames > 0 { contacts as f64 / foot_frames as f64 } else { 0.0 },
         penetration_mm: if n > 0 { 1000.0 * penetration / n as f64 } else { 0.0 },
         jitter_m_s3: if jn > 0 { jerk / jn as f64 } else { 0.0 },
@@ -69,6 +80,7 @@ pub fn mean(stats: &[PhysicsStats]) -> PhysicsStats {
     let w = |f: fn(&PhysicsStats) -> f64| stats.iter().map(|s| f(s) * s.frames as f64).sum::<f64>() / total.max(1) as f64;
     PhysicsStats {
         skating_m_s: w(|s| s.skating_m_s),
+        skating_wide_m_s: w(|s| s.skating_wide_m_s),
         contact_ratio: w(|s| s.contact_ratio),
         penetration_mm: w(|s| s.penetration_mm),
         jitter_m_s3: w(|s| s.jitter_m_s3),
@@ -108,7 +120,16 @@ mod tests {
         // 1 cm a frame at 20 fps: 0.2 m/s, constant velocity so no jerk.
         let s = physics(&motion(30, |t| [0.01 * t as f64, 0.0, 0.0]), &HUMANML3D, 20.0);
         assert!((s.skating_m_s - 0.2).abs() < 1e-9, "{s:?}");
+        assert!((s.skating_wide_m_s - 0.2).abs() < 1e-9, "{s:?}");
         assert!(s.jitter_m_s3 < 1e-6, "{s:?}");
+    }
+
+    #[test]
+    fn feet_gliding_just_above_the_narrow_band_skate_in_the_wide_one() {
+        // 7 cm up: out of the 5 cm contact band, inside the 10 cm one.
+        let s = physics(&motion(30, |t| [0.01 * t as f64, 0.07, 0.0]), &HUMANML3D, 20.0);
+        assert_eq!((s.skating_m_s, s.contact_ratio), (0.0, 0.0), "{s:?}");
+        assert!((s.skating_wide_m_s - 0.2).abs() < 1e-9, "{s:?}");
     }
 
     #[test]

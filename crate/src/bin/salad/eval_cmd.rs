@@ -34,8 +34,8 @@ pub struct PhysicsArgs {
 
 fn row(name: &str, s: &PhysicsStats) -> String {
     format!(
-        "| {name} | {:.3} | {:.2} | {:.1} | {:.1} | {} |",
-        s.skating_m_s, s.contact_ratio, s.penetration_mm, s.jitter_m_s3, s.frames
+        "| {name} | {:.3} | {:.3} | {:.2} | {:.1} | {:.1} | {} |",
+        s.skating_m_s, s.skating_wide_m_s, s.contact_ratio, s.penetration_mm, s.jitter_m_s3, s.frames
     )
 }
 
@@ -49,8 +49,8 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), String> {
     // The foot lock on real motion: how far it moves motion that needs none.
     let real_locked = mean(&clips.iter().map(|c| stats(&lock_feet(&HUMANML3D, &c.features))).collect::<Vec<_>>());
     let mut table = vec![
-        "| motions | foot skating (m/s) | contact ratio | floor penetration (mm) | jitter (m/s³) | frames |".to_string(),
-        "|---|---|---|---|---|---|".to_string(),
+        "| motions | foot skating (m/s) | skating, 10 cm band | contact ratio | floor penetration (mm) | jitter (m/s³) | frames |".to_string(),
+        "|---|---|---|---|---|---|---|".to_string(),
         row(&format!("real {} ({} clips)", a.split, clips.len()), &real),
         row(&format!("real {}, foot lock", a.split), &real_locked),
     ];

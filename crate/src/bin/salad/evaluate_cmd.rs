@@ -145,6 +145,8 @@ struct Row {
     /// Confusion counts [true label][predicted label], in the classifier's order.
     confusion: Vec<Vec<usize>>,
     skating_m_s: f64,
+    /// Skating over the 10 cm band, which the foot lock's 5 cm line does not decide.
+    skating_wide_m_s: f64,
 }
 
 /// The split's clips, its chosen captions (one per clip for a repeat) and their text codes.
@@ -175,6 +177,7 @@ fn row(e: &Evaluator, motions: &[Vec<f32>], joints: &[Vec<Vec<[f64; 3]>>], text:
         label_accuracy: right as f64 / labelled.len().max(1) as f64,
         confusion,
         skating_m_s: mean(&skating).skating_m_s,
+        skating_wide_m_s: mean(&skating).skating_wide_m_s,
     })
 }
 
@@ -217,9 +220,10 @@ fn fmt(name: &str, rows: &[&Row]) -> String {
         if rows.len() > 1 { format!("{m:.3} ± {h:.3}") } else { format!("{m:.3}") }
     };
     format!(
-        "| {name} | {} | {} | {} | {} | {} | {} | {} | {} |",
+        "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
         iv(&|r| r.r_precision[0]), iv(&|r| r.r_precision[1]), iv(&|r| r.r_precision[2]),
-        iv(&|r| r.fid), iv(&|r| r.mm_dist), iv(&|r| r.diversity), iv(&|r| r.label_accuracy), iv(&|r| r.skating_m_s)
+        iv(&|r| r.fid), iv(&|r| r.mm_dist), iv(&|r| r.diversity), iv(&|r| r.label_accuracy), iv(&|r| r.skating_m_s),
+        iv(&|r| r.skating_wide_m_s)
     )
 }
 
@@ -310,7 +314,7 @@ pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
     }
     bar.finish_and_clear();
     let mm = multimodality(&groups, 10, 0);
-    let head = "| motions | R-precision top-1 | top-2 | top-3 | FID | MM-Dist | Diversity | label accuracy | foot skating (m/s) |\n|---|---|---|---|---|---|---|---|---|";
+    let head = "| motions | R-precision top-1 | top-2 | top-3 | FID | MM-Dist | Diversity | label accuracy | foot skating (m/s) | skating, 10 cm band |\n|---|---|---|---|---|---|---|---|---|---|";
     let mut table = vec![head.to_string(), fmt(&format!("real {} (FID: real train vs real {})", a.split, a.split), &real_rows.iter().collect::<Vec<_>>())];
     table.push(fmt(&format!("real {}, foot lock (FID against real train)", a.split), &[&real_locked]));
     let reps = if gen_rows.len() == 1 { "1 repeat".to_string() } else { format!("{} repeats", gen_rows.len()) };
@@ -376,7 +380,7 @@ mod tests {
     use super::*;
 
     fn row(confusion: Vec<Vec<usize>>) -> Row {
-        Row { r_precision: vec![], fid: 0.0, mm_dist: 0.0, diversity: 0.0, label_accuracy: 0.0, confusion, skating_m_s: 0.0 }
+        Row { r_precision: vec![], fid: 0.0, mm_dist: 0.0, diversity: 0.0, label_accuracy: 0.0, confusion, skating_m_s: 0.0, skating_wide_m_s: 0.0 }
     }
 
     #[test]
