@@ -168,7 +168,7 @@ fn row(e: &Evaluator, motions: &[Vec<f32>], joints: &[Vec<Vec<[f64; 3]>>], text:
         confusion[*l][argmax(g)] += 1;
     }
     let right: usize = (0..confusion.len()).map(|k| confusion[k][k]).sum();
-    let skating: Vec<_> = joints.iter().map(|j| physics(j, &HUMANML3D, 20.0)).collect();
+    let physical = mean(&joints.iter().map(|j| physics(j, &HUMANML3D, 20.0)).collect::<Vec<_>>());
     Ok(Row {
         r_precision: r_precision(&codes, text, 32, 3, seed),
         fid: fid(&codes, fid_against)?,
@@ -176,8 +176,8 @@ fn row(e: &Evaluator, motions: &[Vec<f32>], joints: &[Vec<Vec<[f64; 3]>>], text:
         diversity: diversity(&codes, 300.min(codes.len() * (codes.len() - 1) / 2).max(1), seed),
         label_accuracy: right as f64 / labelled.len().max(1) as f64,
         confusion,
-        skating_m_s: mean(&skating).skating_m_s,
-        skating_wide_m_s: mean(&skating).skating_wide_m_s,
+        skating_m_s: physical.skating_m_s,
+        skating_wide_m_s: physical.skating_wide_m_s,
     })
 }
 
