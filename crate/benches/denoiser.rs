@@ -9,7 +9,7 @@
 
 use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use salad::denoiser::{Conditioning, DenoiserConfig, NoControl};
+use salad::denoiser::{AttentionController, AttnSite, Conditioning, DenoiserConfig, NoControl};
 use salad::pipeline::{GenerateRequest, Salad};
 use std::time::Duration;
 
@@ -18,6 +18,15 @@ const TEXT_LEN: usize = 16;
 // The allocator of the command line (see crate/src/bin/salad/main.rs).
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+/// Changes no map but watches every row, so the forward keeps one batch.
+struct OneBatch;
+
+impl AttentionController for OneBatch {
+    fn attention(&mut self, _site: AttnSite, weights: Tensor<4>) -> Tensor<4> {
+        weights
+    }
+}
 
 #[allow(deprecated)]
 fn devices() -> Vec<(&'static str, Device)> {
@@ -42,6 +51,11 @@ fn forward(c: &mut Criterion) {
                 // Throughput in "elements" = FLOPs: criterion's Gelem/s is GFLOP/s.
                 g.throughput(Throughput::Elements(flops as u64));
                 g.bench_function(&name, |b| b.iter(|| net.forward(z.clone(), &[500, 500], &cond, &mut NoControl).into_data()));
+                if backend == "flex" {
+                    // The same forward as one batch of 2 (before session 11): the halves' gain.
+                    let one = format!("{name}_one_batch");
+                    g.bench_function(&one, |b| b.iter(|| net.forward(z.clone(), &[500, 500], &cond, &mut OneBatch).into_data()));
+                }
             }
         }
     }

@@ -1,6 +1,7 @@
 //! Where one denoiser forward spends its time: the whole forward (batch 2,
 //! 49 × 7 latent tokens), one layer, and each of its sub-blocks timed alone.
-//! `cargo run --release -p salad --example profile_denoiser -- [paper|web|small] [flex|ndarray]`
+//! `cargo run --release -p salad --example profile_denoiser -- [paper|web|small] [flex|ndarray] [forward]`
+//! (`forward`: the whole forward only).
 //! Plain timings (mean of repeats after one warm-up), not a benchmark: the
 //! README's numbers come from `cargo bench -p salad --bench denoiser`.
 
@@ -8,20 +9,35 @@ use burn::tensor::activation;
 use burn::tensor::{Device, Distribution, Tensor};
 use salad::denoiser::layer::{LayerConfig, Masks};
 use salad::denoiser::model::padding_mask;
-use salad::denoiser::{AttnKind, AttnSite, Conditioning, DenoiserConfig, NoControl};
+use salad::denoiser::{AttentionController, AttnKind, AttnSite, Conditioning, DenoiserConfig, NoControl};
 use std::time::Instant;
 
 // The command line's allocator (crate/src/bin/salad/main.rs), so the numbers match it.
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+/// Median and fastest of `reps` runs after one warm-up: this VM's timings
+/// drift, so compare rows by their minimum.
 fn time(name: &str, reps: usize, mut f: impl FnMut()) {
     f();
-    let start = Instant::now();
-    for _ in 0..reps {
-        f();
+    let mut ms: Vec<f64> = (0..reps)
+        .map(|_| {
+            let start = Instant::now();
+            f();
+            start.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    ms.sort_by(f64::total_cmp);
+    println!("{name:<44} {:8.3} ms median {:8.3} ms min", ms[reps / 2], ms[0]);
+}
+
+/// Changes no map but watches every row, so the forward keeps one batch of 2.
+struct OneBatch;
+
+impl AttentionController for OneBatch {
+    fn attention(&mut self, _site: AttnSite, weights: Tensor<4>) -> Tensor<4> {
+        weights
     }
-    println!("{name:<44} {:8.3} ms", start.elapsed().as_secs_f64() * 1e3 / reps as f64);
 }
 
 fn main() -> Result<(), String> {
@@ -42,10 +58,19 @@ fn main() -> Result<(), String> {
         motion_lengths: vec![t; 2],
     };
     let z = Tensor::<4>::random([b, t, j, cfg.latent_dim], normal, &dev);
-    time("forward", 10, || {
-        net.forward(z.clone(), &[500, 500], &cond, &mut NoControl).into_data();
-    });
+    // Interleaved: this VM's speed drifts between minutes.
+    for _ in 0..3 {
+        time("forward (guidance halves side by side)", 10, || {
+            net.forward(z.clone(), &[500, 500], &cond, &mut NoControl).into_data();
+        });
+        time("forward, one batch (not the halves apart)", 10, || {
+            net.forward(z.clone(), &[500, 500], &cond, &mut OneBatch).into_data();
+        });
+    }
 
+    if args.get(2).map(|s| s.as_str()) == Some("forward") {
+        return Ok(());
+    }
     let layer = LayerConfig { dim: d, heads: cfg.heads, ff_dim: cfg.ff_dim, dropout: cfg.dropout }.init(&dev);
     let x = Tensor::<4>::random([b, t, j, d], normal, &dev);
     let memory = Tensor::<3>::random([b, l, d], normal, &dev);

@@ -1,11 +1,14 @@
 //! Building blocks shared by the networks (VAE, denoiser, text encoder).
 //!
-//! GELU is the one op here: burn's CPU backends evaluate it element by
-//! element through libm's `erff` (about 8 ns a value: a fifth of a
-//! paper-preset denoiser forward, `examples/profile_denoiser.rs`). On a
-//! plain CPU device (flex or ndarray, no autodiff) it runs here as one pass
-//! of a branch-free rational erf that the compiler vectorizes. Everywhere
-//! else (WebGPU, training under autodiff) it is burn's own op.
+//! GELU and the attention softmax are the two ops here. burn's CPU backends
+//! evaluate GELU element by element through libm's `erff` (about 8 ns a
+//! value: a fifth of a paper-preset denoiser forward,
+//! `examples/profile_denoiser.rs`), and the attention weights
+//! softmax(S / √d + mask) as seven passes over the scores, one of them libm's
+//! `expf`. On a plain CPU device (flex or ndarray, no autodiff) each runs
+//! here as one pass of a branch-free polynomial that the compiler
+//! vectorizes. Everywhere else (WebGPU, training under autodiff) they are
+//! burn's own ops.
 
 use burn::tensor::activation;
 use burn::tensor::{DType, Device, Tensor};
@@ -29,9 +32,75 @@ pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
 }
 
 #[allow(deprecated)]
-fn is_plain_cpu(device: &Device) -> bool {
+pub(crate) fn is_plain_cpu(device: &Device) -> bool {
     // Equality looks through autodiff, hence the first test.
     !device.is_autodiff() && (*device == Device::flex() || *device == Device::ndarray())
+}
+
+/// softmax(scores / divisor + mask) over the last axis: attention weights
+/// from raw scores `[N, H, Lq, Lk]` and an additive key mask `[N or 1, 1, 1, Lk]`.
+pub fn attention_softmax(scores: Tensor<4>, divisor: f64, mask: Option<Tensor<4>>) -> Tensor<4> {
+    let device = scores.device();
+    let [n, h, lq, lk] = scores.dims();
+    let key_mask = |m: &Tensor<4>| m.dtype() == DType::F32 && matches!(m.dims(), [r, 1, 1, l] if (r == n || r == 1) && l == lk);
+    if !is_plain_cpu(&device) || scores.dtype() != DType::F32 || !mask.as_ref().is_none_or(key_mask) {
+        return softmax_of(scores, divisor, mask);
+    }
+    let mask_rows = mask.as_ref().map_or(1, |m| m.dims()[0]);
+    let mask = mask.map(|m| m.into_data());
+    let keys = match mask.as_ref().map(|m| m.as_slice::<f32>()).transpose() {
+        Ok(k) => k,
+        Err(_) => return softmax_of(scores, divisor, mask.map(|m| Tensor::from_data(m, &device))),
+    };
+    let mut data = scores.into_data();
+    let values = match data.as_mut_slice::<f32>() {
+        Ok(v) => v,
+        Err(_) => return softmax_of(Tensor::from_data(data, &device), divisor, mask.map(|m| Tensor::from_data(m, &device))),
+    };
+    let div = divisor as f32;
+    for (r, row) in values.chunks_exact_mut(lk).enumerate() {
+        match keys {
+            Some(m) => {
+                let b = if mask_rows == 1 { 0 } else { r / (h * lq) };
+                row.iter_mut().zip(&m[b * lk..(b + 1) * lk]).for_each(|(x, m)| *x = *x / div + m);
+            }
+            None => row.iter_mut().for_each(|x| *x /= div),
+        }
+        let max = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+        row.iter_mut().for_each(|x| *x = exp(*x - max));
+        let sum: f32 = row.iter().sum();
+        row.iter_mut().for_each(|x| *x /= sum);
+    }
+    Tensor::from_data(data, &device)
+}
+
+/// The same through burn's ops.
+fn softmax_of(scores: Tensor<4>, divisor: f64, mask: Option<Tensor<4>>) -> Tensor<4> {
+    let s = scores / divisor;
+    activation::softmax(match mask { Some(m) => s + m, None => s }, 3)
+}
+
+/// eˣ in f32: 2ⁿ·e^r with n = round(x·log₂e), |r| ≤ ln2/2, e^r by Cephes
+/// `expf`'s polynomial (within 1.2e-7 of libm's, relative: tested below).
+/// Below −87.3 (where eˣ leaves the normal floats) it is exactly 0, so masked
+/// keys (−1e9) get no weight at all.
+#[inline(always)]
+pub fn exp(x: f32) -> f32 {
+    // 1.5·2²³: adding it rounds to an integer held in the low mantissa bits.
+    const ROUND: f32 = 12_582_912.0;
+    let xc = x.clamp(-87.3, 88.0);
+    let t = xc * std::f32::consts::LOG2_E + ROUND;
+    let n = t - ROUND;
+    let r = xc - n * 0.693_359_4 - n * -2.121_944_4e-4;
+    let p = 1.987_569_1e-4_f32;
+    let p = p * r + 1.398_199_9e-3;
+    let p = p * r + 8.333_452e-3;
+    let p = p * r + 4.166_579_6e-2;
+    let p = p * r + 1.666_666_5e-1;
+    let p = p * r + 5.000_000_1e-1;
+    let e = p * r * r + r + 1.0;
+    let two_n = f32::from_bits(t.to_bits().wrapping_sub(ROUND.to_bits()).wrapping_add(127) << 23);
+    if x < -87.3 { 0.0 } else { e * two_n }
 }
 
 /// erf in f32 as a ratio of odd and even polynomials on [−4, 4] (beyond it
@@ -89,6 +158,42 @@ mod tests {
             let reference = activation::gelu(x).into_data().try_to_vec::<f32>().unwrap();
             let worst = fast.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
             assert!(worst < 2e-6, "{device:?}: largest GELU difference {worst:e}");
+        }
+    }
+
+    #[test]
+    fn exp_matches_libm_to_3e_7_relative() {
+        let xs: Vec<f32> = (0..=175_300).map(|i| -87.3 + i as f32 * 1e-3).collect();
+        let t = Tensor::<1>::from_data(TensorData::new(xs.clone(), [xs.len()]), &Device::flex());
+        let libm = t.exp().into_data().try_to_vec::<f32>().unwrap();
+        let worst = xs.iter().zip(&libm).map(|(&x, &e)| ((exp(x) - e) / e).abs()).fold(0.0f32, f32::max);
+        println!("largest relative exp error {worst:e}");
+        assert!(worst < 3e-7, "largest relative exp error {worst:e}");
+        assert_eq!(exp(0.0), 1.0);
+        assert_eq!(exp(-1e9), 0.0, "a masked key must get no weight");
+        assert_eq!(exp(f32::NEG_INFINITY), 0.0);
+    }
+
+    #[test]
+    fn attention_softmax_agrees_with_burns_on_both_cpu_backends() {
+        use burn::tensor::Distribution;
+        #[allow(deprecated)]
+        for device in [Device::flex(), Device::ndarray()] {
+            let scores = Tensor::<4>::random([3, 2, 5, 6], Distribution::Normal(0.0, 4.0), &device);
+            let lengths = [6, 4, 1];
+            let keys: Vec<f32> = lengths.iter().flat_map(|&l| (0..6).map(move |i| if i < l { 0.0 } else { -1e9 })).collect();
+            let per_row = Tensor::<4>::from_data(TensorData::new(keys, [3, 1, 1, 6]), &device);
+            let shared = per_row.clone().narrow(0, 1, 1);
+            for mask in [None, Some(per_row), Some(shared)] {
+                let fast = attention_softmax(scores.clone(), 2.0, mask.clone());
+                let reference = softmax_of(scores.clone(), 2.0, mask.clone());
+                let d: f32 = (fast.clone() - reference).abs().max().into_scalar();
+                assert!(d < 1e-6, "{device:?}: largest difference {d:e}");
+                if let Some(m) = mask {
+                    let masked: f32 = (fast * m.equal_elem(-1e9).float()).abs().max().into_scalar();
+                    assert_eq!(masked, 0.0, "a masked key got weight");
+                }
+            }
         }
     }
 

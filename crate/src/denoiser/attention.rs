@@ -4,7 +4,7 @@
 
 use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig};
-use burn::tensor::activation::softmax;
+use crate::nn::attention_softmax;
 use burn::tensor::{Device, Tensor};
 
 /// Which attention of the skeleto-temporal layer a map comes from.
@@ -25,9 +25,25 @@ pub struct AttnSite {
     pub layer: usize,
 }
 
+/// Which rows of a guidance batch `[uncond × B, cond × B]` a controller
+/// reads or changes: where they are not both halves at once, the halves may
+/// run apart (on two CPU cores, `Denoiser::forward`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Watched {
+    Nothing,
+    /// The conditional half only, which it may then see alone as a batch of B.
+    CondHalf,
+    /// Rows of both halves together (editing's lockstep batch).
+    All,
+}
+
 /// Sees every attention map (after softmax) and returns the one to use.
-pub trait AttentionController {
+pub trait AttentionController: Send {
     fn attention(&mut self, site: AttnSite, weights: Tensor<4>) -> Tensor<4>;
+
+    fn watched(&self) -> Watched {
+        Watched::All
+    }
 }
 
 /// The plain network: maps pass through unchanged.
@@ -36,6 +52,10 @@ pub struct NoControl;
 impl AttentionController for NoControl {
     fn attention(&mut self, _site: AttnSite, weights: Tensor<4>) -> Tensor<4> {
         weights
+    }
+
+    fn watched(&self) -> Watched {
+        Watched::Nothing
     }
 }
 
@@ -91,11 +111,9 @@ impl MultiHeadAttention {
         let q = heads(self.wq.forward(query), lq);
         let k = heads(self.wk.forward(memory.clone()), lk);
         let v = heads(self.wv.forward(memory), lk);
-        let mut scores = q.matmul(k.swap_dims(2, 3)) / (hd as f64).sqrt();
-        if let Some(m) = mask {
-            scores = scores + m;
-        }
-        let weights = ctrl.attention(site, self.dropout.forward(softmax(scores, 3)));
+        let scores = q.matmul(k.swap_dims(2, 3));
+        let weights = attention_softmax(scores, (hd as f64).sqrt(), mask);
+        let weights = ctrl.attention(site, self.dropout.forward(weights));
         let out = weights.matmul(v).swap_dims(1, 2).reshape([n, lq, d]);
         self.wo.forward(out)
     }

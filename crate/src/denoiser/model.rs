@@ -140,9 +140,62 @@ pub fn padding_mask(lengths: &[usize], len: usize, repeat: usize, device: &Devic
     Tensor::from_data(TensorData::new(m, [lengths.len() * repeat, 1, 1, len]), device)
 }
 
+impl Conditioning {
+    /// Rows `start..start + len` of the batch.
+    pub fn narrow(&self, start: usize, len: usize) -> Conditioning {
+        Conditioning {
+            text: self.text.clone().narrow(0, start, len),
+            text_lengths: self.text_lengths[start..start + len].to_vec(),
+            motion_lengths: self.motion_lengths[start..start + len].to_vec(),
+        }
+    }
+}
+
 impl Denoiser {
     /// v-prediction for latents `z` [B, T, 7, C] at diffusion timesteps `t` [B].
     pub fn forward(&self, z: Tensor<4>, t: &[usize], cond: &Conditioning, ctrl: &mut dyn AttentionController) -> Tensor<4> {
+        #[cfg(not(target_arch = "wasm32"))]
+        let (z, ctrl) = match self.forward_halves(z, t, cond, ctrl) {
+            Ok(v) => return v,
+            Err(back) => back,
+        };
+        self.forward_batch(z, t, cond, ctrl)
+    }
+
+    /// The guidance batch `[uncond × B, cond × B]` as two forwards side by
+    /// side on a native CPU device (rayon's join): burn-flex runs its
+    /// element-wise ops (norms, FiLM, softmax, residuals: about a third of a
+    /// paper-preset forward) on one core, so one batch of 2B leaves the other
+    /// cores idle between matmuls. No op mixes rows, so each row is computed
+    /// as in the batch. Gives `z` back where the halves cannot run apart.
+    #[cfg(not(target_arch = "wasm32"))]
+    fn forward_halves<'c>(
+        &self,
+        z: Tensor<4>,
+        t: &[usize],
+        cond: &Conditioning,
+        ctrl: &'c mut dyn AttentionController,
+    ) -> Result<Tensor<4>, (Tensor<4>, &'c mut dyn AttentionController)> {
+        use super::attention::{NoControl, Watched};
+        let b = z.dims()[0];
+        let watched = ctrl.watched();
+        let apart = b % 2 == 0 && watched != Watched::All && rayon::current_num_threads() > 1;
+        if !apart || !crate::nn::is_plain_cpu(&z.device()) {
+            return Err((z, ctrl));
+        }
+        let h = b / 2;
+        let (uncond, conditional) = (cond.narrow(0, h), cond.narrow(h, h));
+        let (z0, z1) = (z.clone().narrow(0, 0, h), z.narrow(0, h, h));
+        let mut none = NoControl;
+        let ctrl1: &mut dyn AttentionController = if watched == Watched::CondHalf { ctrl } else { &mut none };
+        let (v0, v1) = rayon::join(
+            || self.forward_batch(z0, &t[..h], &uncond, &mut NoControl),
+            || self.forward_batch(z1, &t[h..], &conditional, ctrl1),
+        );
+        Ok(Tensor::cat(vec![v0, v1], 0))
+    }
+
+    fn forward_batch(&self, z: Tensor<4>, t: &[usize], cond: &Conditioning, ctrl: &mut dyn AttentionController) -> Tensor<4> {
         let device = z.device();
         let [b, frames, parts, _] = z.dims();
         let x = self.input2.forward(relu(self.input1.forward(z)));

@@ -108,3 +108,67 @@ fn matmul_flops_match_the_reference_count() {
     let web = DenoiserConfig::web().matmul_flops(49, 16) / 1e9;
     assert!(web < one / 3.0, "{web}");
 }
+
+/// The guidance halves side by side (native CPU only: rayon).
+#[cfg(not(target_arch = "wasm32"))]
+mod halves {
+    use super::*;
+
+    /// Heat-map recording that watches every row: the forward keeps one batch.
+    struct WholeBatch(crate::editing::HeatMap);
+    impl AttentionController for WholeBatch {
+        fn attention(&mut self, site: AttnSite, w: Tensor<4>) -> Tensor<4> {
+            self.0.attention(site, w)
+        }
+    }
+
+    /// Watches the conditional half and notes the batch its cross maps come in.
+    struct CondRows(Vec<usize>);
+    impl AttentionController for CondRows {
+        fn attention(&mut self, site: AttnSite, w: Tensor<4>) -> Tensor<4> {
+            if site.kind == AttnKind::Cross {
+                self.0.push(w.dims()[0]);
+            }
+            w
+        }
+
+        fn watched(&self) -> Watched {
+            Watched::CondHalf
+        }
+    }
+
+    #[test]
+    fn guidance_halves_apart_equal_one_batch() {
+        use crate::editing::HeatMap;
+        let device = Device::default();
+        let cfg = DenoiserConfig { dim: 32, heads: 4, ff_dim: 64, layers: 3, ..DenoiserConfig::paper() };
+        let m = cfg.init(&device).unwrap();
+        let z = Tensor::<4>::random([4, 12, 7, 32], Distribution::Normal(0.0, 1.0), &device);
+        let c = Conditioning {
+            text: Tensor::random([4, 10, 384], Distribution::Normal(0.0, 1.0), &device),
+            text_lengths: vec![2, 2, 7, 10],
+            motion_lengths: vec![12, 9, 12, 9],
+        };
+        let t = [700, 700, 700, 700];
+        // Two threads whatever the machine, so the halves do run apart.
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        let (apart, one, heat_apart, heat_one) = pool.install(|| {
+            let apart = m.forward(z.clone(), &t, &c, &mut NoControl);
+            let mut heat = HeatMap::new(2);
+            let apart_heat = m.forward(z.clone(), &t, &c, &mut heat);
+            let mut whole = WholeBatch(HeatMap::new(2));
+            let one = m.forward(z.clone(), &t, &c, &mut whole);
+            let d: f32 = (apart_heat - apart.clone()).abs().max().into_scalar();
+            assert_eq!(d, 0.0, "recording the heat map changed the motion");
+            let mut rows = CondRows(vec![]);
+            m.forward(z.clone(), &t, &c, &mut rows);
+            assert_eq!(rows.0, vec![2; 3], "the conditional half ran alone, 3 layers");
+            (apart, one, heat.sum.unwrap(), whole.0.sum.unwrap())
+        });
+        let d: f32 = (apart - one).abs().max().into_scalar();
+        let dh: f32 = (heat_apart.clone() - heat_one.clone()).abs().max().into_scalar();
+        println!("halves apart against one batch: output {d:e}, heat map {dh:e}");
+        assert!(d < 1e-5 && dh < 1e-5, "output {d}, heat map {dh}");
+        assert_eq!(heat_apart.dims(), [2, 12 * 7, 10], "the conditional rows only");
+    }
+}

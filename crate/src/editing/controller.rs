@@ -5,7 +5,7 @@
 //! the edit is computed: nothing is stored across steps or layers.
 //! Only the edited conditional branch is changed; it keeps its own values V.
 
-use crate::denoiser::{AttentionController, AttnKind, AttnSite};
+use crate::denoiser::{AttentionController, AttnKind, AttnSite, Watched};
 use crate::skeleton::topology::BODY_PART_MIRROR;
 use burn::tensor::{Int, Tensor, TensorData};
 
@@ -183,6 +183,11 @@ impl AttentionController for HeatMap {
             self.count += 1;
         }
         w
+    }
+
+    /// It records the last `rows` rows, the conditional half when `rows` is B.
+    fn watched(&self) -> Watched {
+        Watched::CondHalf
     }
 }
 

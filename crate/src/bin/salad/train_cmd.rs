@@ -48,6 +48,10 @@ pub struct VaeArgs {
     /// Weight of the heading term (drift of the integrated root rotation; 0: the official loss).
     #[arg(long, default_value_t = 0.0)]
     pub heading_weight: f32,
+    /// Learning-rate decays (x0.05 each) at these fractions of --steps; a continuation that
+    /// decays once late spends fewer steps at a rate too small to move.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.6, 0.85])]
+    pub milestones: Vec<f64>,
 }
 
 pub fn vae(a: VaeArgs) -> Result<(), String> {
@@ -56,10 +60,14 @@ pub fn vae(a: VaeArgs) -> Result<(), String> {
         "paper" => VaeConfig::paper(),
         p => return Err(format!("unknown preset {p:?}: use web or paper")),
     };
+    if let Some(m) = a.milestones.iter().find(|m| !(0.0..=1.0).contains(*m)) {
+        return Err(format!("milestone {m} is not a fraction of the steps in [0, 1]"));
+    }
     let train = load_split(&a.dataset, "train", 1)?;
     let val = load_split(&a.dataset, "val", 1)?;
     let cfg = TrainConfig {
         vae,
+        milestones: a.milestones.clone(),
         seed: a.seed,
         batch_size: a.batch,
         window: a.window,
