@@ -4,7 +4,8 @@
 //! on both CPU backends, batch 2 (the two guidance branches) of 49 × 7 latent
 //! tokens (196 frames) and of 16 × 7 (64 frames); then, when a bundle is at
 //! `$SALAD_BENCH_MODEL` (default `build/model-random`), a 196-frame 50-step
-//! guided generation with decoding. Achieved GFLOP/s are printed against the
+//! guided generation with decoding; first a 1024³ matmul, the machine's speed
+//! at the time. Achieved GFLOP/s are printed against the
 //! matmul FLOPs of `DenoiserConfig::matmul_flops` (criterion's "Gelem/s").
 
 use burn::tensor::{Device, Distribution, Tensor};
@@ -80,5 +81,19 @@ fn generation(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, forward, generation);
+/// A 1024³ matmul on flex: the machine's speed at the time of the run, to set
+/// beside shared/PERFORMANCE.md's 152 GFLOP/s (PyTorch with MKL); this VM's
+/// speed drifts by tens of percent between hours.
+fn reference(c: &mut Criterion) {
+    let mut g = c.benchmark_group("reference");
+    g.sample_size(20).measurement_time(Duration::from_secs(4));
+    let dev = Device::flex();
+    let a = Tensor::<2>::random([1024, 1024], Distribution::Normal(0.0, 1.0), &dev);
+    let b = Tensor::<2>::random([1024, 1024], Distribution::Normal(0.0, 1.0), &dev);
+    g.throughput(Throughput::Elements(2 * 1024 * 1024 * 1024));
+    g.bench_function("flex/matmul_1024", |bch| bch.iter(|| a.clone().matmul(b.clone()).into_data()));
+    g.finish();
+}
+
+criterion_group!(benches, reference, forward, generation);
 criterion_main!(benches);

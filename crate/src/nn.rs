@@ -58,7 +58,7 @@ pub fn attention_softmax(scores: Tensor<4>, divisor: f64, mask: Option<Tensor<4>
         Err(_) => return softmax_of(Tensor::from_data(data, &device), divisor, mask.map(|m| Tensor::from_data(m, &device))),
     };
     let div = divisor as f32;
-    for (r, row) in values.chunks_exact_mut(lk).enumerate() {
+    let softmax_row = |(r, row): (usize, &mut [f32])| {
         match keys {
             Some(m) => {
                 let b = if mask_rows == 1 { 0 } else { r / (h * lq) };
@@ -70,7 +70,15 @@ pub fn attention_softmax(scores: Tensor<4>, divisor: f64, mask: Option<Tensor<4>
         row.iter_mut().for_each(|x| *x = exp(*x - max));
         let sum: f32 = row.iter().sum();
         row.iter_mut().for_each(|x| *x /= sum);
+    };
+    // Rows in parallel natively: one batch of a lockstep edit has every core free.
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        use rayon::prelude::*;
+        values.par_chunks_exact_mut(lk).enumerate().with_min_len(256).for_each(softmax_row);
     }
+    #[cfg(target_arch = "wasm32")]
+    values.chunks_exact_mut(lk).enumerate().for_each(softmax_row);
     Tensor::from_data(data, &device)
 }
 
