@@ -171,4 +171,46 @@ mod halves {
         assert!(d < 1e-5 && dh < 1e-5, "output {d}, heat map {dh}");
         assert_eq!(heat_apart.dims(), [2, 12 * 7, 10], "the conditional rows only");
     }
+
+    /// An edit controller that watches every row: the lockstep batch stays whole.
+    struct WholeEdit(crate::editing::EditController);
+    impl AttentionController for WholeEdit {
+        fn attention(&mut self, site: AttnSite, w: Tensor<4>) -> Tensor<4> {
+            self.0.attention(site, w)
+        }
+    }
+
+    #[test]
+    fn an_edit_with_its_halves_apart_equals_the_whole_lockstep_batch() {
+        use crate::editing::{CrossEdit, EditController, MirrorMode};
+        let device = Device::default();
+        let cfg = DenoiserConfig { dim: 32, heads: 4, ff_dim: 64, layers: 3, ..DenoiserConfig::paper() };
+        let m = cfg.init(&device).unwrap();
+        let frames = 6;
+        // [source uncond, edit uncond, source cond, edit cond]
+        let z = Tensor::<4>::random([4, frames, 7, 32], Distribution::Normal(0.0, 1.0), &device);
+        let c = Conditioning {
+            text: Tensor::random([4, 5, 384], Distribution::Normal(0.0, 1.0), &device),
+            text_lengths: vec![2, 2, 5, 4],
+            motion_lengths: vec![frames; 4],
+        };
+        let t = [900; 4];
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        for cross in [CrossEdit::Mirror { mode: MirrorMode::All }, CrossEdit::Reweight { tokens: vec![1], scale: 2.0 }] {
+            let (apart, whole, heat) = pool.install(|| {
+                let mut ctrl = EditController::new(cross.clone(), 0.5, 10, frames);
+                let apart = m.forward(z.clone(), &t, &c, &mut ctrl);
+                let mut whole = WholeEdit(EditController::new(cross.clone(), 0.5, 10, frames));
+                let one = m.forward(z.clone(), &t, &c, &mut whole);
+                let [a, b] = [ctrl.heat[1].clone().unwrap(), whole.0.heat[1].clone().unwrap()];
+                (apart, one, (a - b).abs().max().into_scalar::<f32>())
+            });
+            let d: f32 = (apart.clone() - whole).abs().max().into_scalar();
+            assert!(d < 1e-5 && heat < 1e-5, "{cross:?}: output {d}, edit heat map {heat}");
+            // The edit did act: its conditional row is not the plain forward's.
+            let plain = m.forward(z.clone(), &t, &c, &mut NoControl);
+            let moved: f32 = (apart.narrow(0, 3, 1) - plain.narrow(0, 3, 1)).abs().max().into_scalar();
+            assert!(moved > 1e-4, "{cross:?} changed nothing");
+        }
+    }
 }

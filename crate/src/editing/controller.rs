@@ -1,9 +1,11 @@
 //! The attention controller of zero-shot editing (SALAD's Algorithm 1, in
 //! the manner of Prompt-to-Prompt). The source and the edited generation
-//! run in lockstep in one batch, `[source uncond, source cond, edit uncond,
+//! run in lockstep in one batch, `[source uncond, edit uncond, source cond,
 //! edit cond]`, so every map of the source is at hand when the same map of
 //! the edit is computed: nothing is stored across steps or layers.
 //! Only the edited conditional branch is changed; it keeps its own values V.
+//! The controller watches the conditional half alone, so it sees either the
+//! whole batch or `[source cond, edit cond]`: the last two blocks.
 
 use crate::denoiser::{AttentionController, AttnKind, AttnSite, Watched};
 use crate::skeleton::topology::BODY_PART_MIRROR;
@@ -64,14 +66,16 @@ pub struct EditController {
     /// Current step and step count (set by the sampler before each step).
     pub step: usize,
     pub steps: usize,
+    /// Latent frames T of the generations (the rows of a skeletal map).
+    pub frames: usize,
     /// Running sum of cross maps (averaged over heads) of source and edit, [T·7, L] each.
     pub heat: [Option<Tensor<2>>; 2],
     pub heat_count: usize,
 }
 
 impl EditController {
-    pub fn new(cross: CrossEdit, self_attn_fraction: f64, steps: usize) -> Self {
-        EditController { cross, self_attn_fraction, step: 0, steps, heat: [None, None], heat_count: 0 }
+    pub fn new(cross: CrossEdit, self_attn_fraction: f64, steps: usize, frames: usize) -> Self {
+        EditController { cross, self_attn_fraction, step: 0, steps, frames, heat: [None, None], heat_count: 0 }
     }
 
     fn fraction(&self) -> f64 {
@@ -124,23 +128,35 @@ pub fn mirror_rows(w: Tensor<4>, mode: MirrorMode) -> Tensor<4> {
     w.select(2, idx)
 }
 
-/// Split a lockstep map into its four blocks along the batch dimension.
-fn blocks(w: Tensor<4>) -> Vec<Tensor<4>> {
-    w.chunk(4, 0)
+/// Split a lockstep map along the batch into its blocks: four for the whole
+/// batch, two for its conditional half. Source cond and edit cond are the last two.
+fn blocks(w: Tensor<4>, rows_per_block: usize) -> Vec<Tensor<4>> {
+    let n = w.dims()[0] / rows_per_block.max(1);
+    w.chunk(n.max(1), 0)
 }
 
 impl AttentionController for EditController {
     fn attention(&mut self, site: AttnSite, w: Tensor<4>) -> Tensor<4> {
-        let mut b = blocks(w);
+        // Rows of one generation: 7 body parts (temporal), T frames (skeletal), 1 (cross).
+        let rows = match site.kind {
+            AttnKind::Temporal => 7,
+            AttnKind::Skeletal => self.frames,
+            AttnKind::Cross => 1,
+        };
+        let mut b = blocks(w, rows);
+        if b.len() < 2 {
+            return Tensor::cat(b, 0); // not a lockstep batch: nothing to edit
+        }
+        let (s, e) = (b.len() - 2, b.len() - 1);
         match site.kind {
             AttnKind::Temporal | AttnKind::Skeletal => {
                 if self.fraction() < self.self_attn_fraction {
-                    b[3] = b[1].clone();
+                    b[e] = b[s].clone();
                 }
             }
             AttnKind::Cross => {
-                b[3] = self.edit_cross(b[1].clone(), b[3].clone());
-                for (k, blk) in [(0, &b[1]), (1, &b[3])] {
+                b[e] = self.edit_cross(b[s].clone(), b[e].clone());
+                for (k, blk) in [(0, &b[s]), (1, &b[e])] {
                     let m = blk.clone().mean_dim(1).squeeze_dims::<2>(&[0, 1]);
                     self.heat[k] = Some(match self.heat[k].take() {
                         Some(h) => h + m,
@@ -151,6 +167,11 @@ impl AttentionController for EditController {
             }
         }
         Tensor::cat(b, 0)
+    }
+
+    /// It changes only the edit's conditional rows, from the source's.
+    fn watched(&self) -> Watched {
+        Watched::CondHalf
     }
 }
 
@@ -219,10 +240,10 @@ mod tests {
     fn reweight_by_one_changes_nothing() {
         let d = Device::default();
         let (src, own) = (map(&d), map(&d));
-        let c = EditController::new(CrossEdit::Reweight { tokens: vec![2, 3], scale: 1.0 }, 0.2, 50);
+        let c = EditController::new(CrossEdit::Reweight { tokens: vec![2, 3], scale: 1.0 }, 0.2, 50, 4);
         let e: f32 = (c.edit_cross(src.clone(), own) - src.clone()).abs().max().into_scalar();
         assert_eq!(e, 0.0);
-        let c = EditController::new(CrossEdit::Reweight { tokens: vec![2], scale: -2.0 }, 0.2, 50);
+        let c = EditController::new(CrossEdit::Reweight { tokens: vec![2], scale: -2.0 }, 0.2, 50, 4);
         let out = c.edit_cross(src.clone(), src.clone());
         let col: f32 = (out.narrow(3, 2, 1) + src.narrow(3, 2, 1) * 2.0).abs().max().into_scalar();
         assert!(col < 1e-6);
@@ -232,7 +253,7 @@ mod tests {
     fn refine_takes_aligned_source_columns() {
         let d = Device::default();
         let (src, own) = (map(&d), map(&d));
-        let c = EditController::new(CrossEdit::Refine { map: vec![Some(0), Some(1), None, Some(2), Some(3)] }, 0.2, 50);
+        let c = EditController::new(CrossEdit::Refine { map: vec![Some(0), Some(1), None, Some(2), Some(3)] }, 0.2, 50, 4);
         let out = c.edit_cross(src.clone(), own.clone());
         let e = |a: Tensor<4>, b: Tensor<4>| -> f32 { (a - b).abs().max().into_scalar() };
         assert_eq!(e(out.clone().narrow(3, 0, 2), src.clone().narrow(3, 0, 2)), 0.0);
@@ -245,7 +266,7 @@ mod tests {
         let d = Device::default();
         let (src, own) = (map(&d), map(&d));
         let columns = (0..5).map(|j| vec![(j, 1.0)]).collect();
-        let mut c = EditController::new(CrossEdit::WordSwap { fraction: 0.2, columns }, 0.2, 50);
+        let mut c = EditController::new(CrossEdit::WordSwap { fraction: 0.2, columns }, 0.2, 50, 4);
         c.step = 9;
         assert_eq!((c.edit_cross(src.clone(), own.clone()) - src.clone()).abs().max().into_scalar::<f32>(), 0.0);
         c.step = 10;

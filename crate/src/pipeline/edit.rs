@@ -86,9 +86,9 @@ impl Salad {
         let t = g.frames / 4;
         let ddim = Ddim::new(self.schedule.clone(), g.steps).map_err(SaladError::Argument)?;
         let uncond = self.text.tokenizer().unconditional();
-        let cond = self.conditioning(vec![uncond.clone(), src.clone(), uncond, tgt.clone()], vec![t; 4])?;
+        let cond = self.conditioning(vec![uncond.clone(), uncond, src.clone(), tgt.clone()], vec![t; 4])?;
         let noise = initial_noise(g.seed, t, self.vae.config.latent_dim, &self.device());
-        let ctrl = EditController::new(cross, r.self_attn_fraction, g.steps);
+        let ctrl = EditController::new(cross, r.self_attn_fraction, g.steps, t);
         Ok(EditJob { ddim, cond, guidance: g.guidance, zs: noise.clone(), ze: noise, ctrl, src, tgt, next: 0 })
     }
 
@@ -102,8 +102,10 @@ impl Salad {
 }
 
 /// The source and the edited generation in lockstep, one batch
-/// `[source uncond, source cond, edit uncond, edit cond]` a step: the
+/// `[source uncond, edit uncond, source cond, edit cond]` a step: the
 /// controller sees each source map while the same edited map is formed.
+/// The unconditional half is left alone, so natively it runs beside the
+/// conditional one (`Denoiser::forward`).
 pub struct EditJob {
     ddim: Ddim,
     cond: Conditioning,
@@ -121,10 +123,10 @@ impl Job for EditJob {
         let i = self.next;
         self.ctrl.step = i;
         let Some(&step) = self.ddim.timesteps.get(i) else { return };
-        let x = Tensor::cat(vec![self.zs.clone(), self.zs.clone(), self.ze.clone(), self.ze.clone()], 0);
+        let x = Tensor::cat(vec![self.zs.clone(), self.ze.clone(), self.zs.clone(), self.ze.clone()], 0);
         let v = s.denoiser.forward(x, &[step; 4], &self.cond, &mut self.ctrl);
         let mut b = v.chunk(4, 0).into_iter();
-        let (su, sc, eu, ec) = (b.next().unwrap(), b.next().unwrap(), b.next().unwrap(), b.next().unwrap());
+        let (su, eu, sc, ec) = (b.next().unwrap(), b.next().unwrap(), b.next().unwrap(), b.next().unwrap());
         self.zs = self.ddim.step(guide(sc, su, self.guidance), step, self.zs.clone());
         self.ze = self.ddim.step(guide(ec, eu, self.guidance), step, self.ze.clone());
         self.next += 1;
