@@ -147,10 +147,10 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
         per_clip.push((e, clip.name.clone()));
     }
     let mpjpe_mm = err / poses.max(1) as f64;
-    println!("{} split: {} clips, {poses} frames, reconstruction MPJPE {mpjpe_mm:.1} mm", a.split, clips.len());
+    println!("{} split: {} clips, {poses} frames, reconstruction MPJPE {mpjpe_mm:.2} mm", a.split, clips.len());
     let by_source: std::collections::BTreeMap<String, f64> = by_source.into_iter().map(|(k, (e, p))| (k, e / p.max(1) as f64)).collect();
     let mpjpe_real_root_mm = local / poses.max(1) as f64;
-    println!("  with the real root trajectory and heading: {mpjpe_real_root_mm:.1} mm");
+    println!("  with the real root trajectory and heading: {mpjpe_real_root_mm:.2} mm");
     println!("  by source: {}", by_source.iter().map(|(k, v)| format!("{k} {v:.1} mm")).collect::<Vec<_>>().join(", "));
     per_clip.sort_by(|x, y| y.0.total_cmp(&x.0));
     per_clip.truncate(10);
