@@ -10,7 +10,7 @@
 
 use burn::tensor::{Device, Distribution, Tensor};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use salad::denoiser::{AttentionController, AttnSite, Conditioning, DenoiserConfig, NoControl};
+use salad::denoiser::{Conditioning, DenoiserConfig, NoControl, OneBatch};
 use salad::pipeline::{GenerateRequest, Salad};
 use std::time::Duration;
 
@@ -20,14 +20,6 @@ const TEXT_LEN: usize = 16;
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-/// Changes no map but watches every row, so the forward keeps one batch.
-struct OneBatch;
-
-impl AttentionController for OneBatch {
-    fn attention(&mut self, _site: AttnSite, weights: Tensor<4>) -> Tensor<4> {
-        weights
-    }
-}
 
 #[allow(deprecated)]
 fn devices() -> Vec<(&'static str, Device)> {
@@ -55,7 +47,7 @@ fn forward(c: &mut Criterion) {
                 if backend == "flex" {
                     // The same forward as one batch of 2 (before session 11): the halves' gain.
                     let one = format!("{name}_one_batch");
-                    g.bench_function(&one, |b| b.iter(|| net.forward(z.clone(), &[500, 500], &cond, &mut OneBatch).into_data()));
+                    g.bench_function(&one, |b| b.iter(|| net.forward(z.clone(), &[500, 500], &cond, &mut OneBatch(NoControl)).into_data()));
                 }
             }
         }

@@ -9,7 +9,7 @@ use burn::tensor::activation;
 use burn::tensor::{Device, Distribution, Tensor};
 use salad::denoiser::layer::{LayerConfig, Masks};
 use salad::denoiser::model::padding_mask;
-use salad::denoiser::{AttentionController, AttnKind, AttnSite, Conditioning, DenoiserConfig, NoControl};
+use salad::denoiser::{AttnKind, AttnSite, Conditioning, DenoiserConfig, NoControl, OneBatch};
 use std::time::Instant;
 
 // The command line's allocator (crate/src/bin/salad/main.rs), so the numbers match it.
@@ -31,14 +31,6 @@ fn time(name: &str, reps: usize, mut f: impl FnMut()) {
     println!("{name:<44} {:8.3} ms median {:8.3} ms min", ms[reps / 2], ms[0]);
 }
 
-/// Changes no map but watches every row, so the forward keeps one batch of 2.
-struct OneBatch;
-
-impl AttentionController for OneBatch {
-    fn attention(&mut self, _site: AttnSite, weights: Tensor<4>) -> Tensor<4> {
-        weights
-    }
-}
 
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -64,7 +56,7 @@ fn main() -> Result<(), String> {
             net.forward(z.clone(), &[500, 500], &cond, &mut NoControl).into_data();
         });
         time("forward, one batch (not the halves apart)", 10, || {
-            net.forward(z.clone(), &[500, 500], &cond, &mut OneBatch).into_data();
+            net.forward(z.clone(), &[500, 500], &cond, &mut OneBatch(NoControl)).into_data();
         });
     }
 

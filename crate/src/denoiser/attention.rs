@@ -59,6 +59,16 @@ impl AttentionController for NoControl {
     }
 }
 
+/// `C` with every row watched, so the forward keeps its batch whole (the
+/// path of the wasm build; benchmarks and tests compare against it).
+pub struct OneBatch<C>(pub C);
+
+impl<C: AttentionController> AttentionController for OneBatch<C> {
+    fn attention(&mut self, site: AttnSite, weights: Tensor<4>) -> Tensor<4> {
+        self.0.attention(site, weights)
+    }
+}
+
 /// Additive mask value for padded keys: exp underflows to exactly 0 in f32.
 pub const MASKED: f32 = -1e9;
 

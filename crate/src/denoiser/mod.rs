@@ -11,7 +11,7 @@ pub mod store;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod train;
 
-pub use attention::{AttentionController, AttnKind, AttnSite, NoControl, Watched};
+pub use attention::{AttentionController, AttnKind, AttnSite, NoControl, OneBatch, Watched};
 pub use model::{Conditioning, Denoiser, DenoiserConfig};
 
 #[cfg(test)]

@@ -10,6 +10,11 @@ fn cond(b: usize, l: usize, text_dim: usize, device: &Device) -> Conditioning {
     }
 }
 
+/// A small network for the tests: D 32, 4 heads, 3 layers.
+fn tiny() -> DenoiserConfig {
+    DenoiserConfig { dim: 32, heads: 4, ff_dim: 64, layers: 3, ..DenoiserConfig::paper() }
+}
+
 #[test]
 fn paper_preset_parameter_count() {
     let device = Device::default();
@@ -29,7 +34,7 @@ fn paper_preset_parameter_count() {
 #[test]
 fn shapes_and_masks() {
     let device = Device::default();
-    let cfg = DenoiserConfig { dim: 32, heads: 4, ff_dim: 64, layers: 3, ..DenoiserConfig::paper() };
+    let cfg = tiny();
     let m = cfg.init(&device).unwrap();
     let z = Tensor::<4>::random([2, 16, 7, 32], Distribution::Normal(0.0, 1.0), &device);
     let out = m.forward(z, &[10, 500], &cond(2, 9, 384, &device), &mut NoControl);
@@ -50,7 +55,7 @@ impl AttentionController for Record {
 #[test]
 fn padding_never_receives_attention() {
     let device = Device::default();
-    let cfg = DenoiserConfig { dim: 32, heads: 4, ff_dim: 64, layers: 3, ..DenoiserConfig::paper() };
+    let cfg = tiny();
     let m = cfg.init(&device).unwrap();
     let z = Tensor::<4>::random([1, 12, 7, 32], Distribution::Normal(0.0, 1.0), &device);
     let c = Conditioning { text: Tensor::random([1, 10, 384], Distribution::Normal(0.0, 1.0), &device), text_lengths: vec![6], motion_lengths: vec![9] };
@@ -78,7 +83,7 @@ fn padding_never_receives_attention() {
 #[test]
 fn save_load_is_exact_and_bad_files_are_errors() {
     let device = Device::default();
-    let cfg = DenoiserConfig { dim: 32, heads: 4, ff_dim: 64, layers: 3, ..DenoiserConfig::paper() };
+    let cfg = tiny();
     let m = cfg.init(&device).unwrap();
     let bytes = m.to_bytes(&cfg).unwrap();
     let (back, cfg2) = Denoiser::load_bytes(&bytes, &device).unwrap();
@@ -114,14 +119,6 @@ fn matmul_flops_match_the_reference_count() {
 mod halves {
     use super::*;
 
-    /// Heat-map recording that watches every row: the forward keeps one batch.
-    struct WholeBatch(crate::editing::HeatMap);
-    impl AttentionController for WholeBatch {
-        fn attention(&mut self, site: AttnSite, w: Tensor<4>) -> Tensor<4> {
-            self.0.attention(site, w)
-        }
-    }
-
     /// Watches the conditional half and notes the batch its cross maps come in.
     struct CondRows(Vec<usize>);
     impl AttentionController for CondRows {
@@ -141,7 +138,7 @@ mod halves {
     fn guidance_halves_apart_equal_one_batch() {
         use crate::editing::HeatMap;
         let device = Device::default();
-        let cfg = DenoiserConfig { dim: 32, heads: 4, ff_dim: 64, layers: 3, ..DenoiserConfig::paper() };
+        let cfg = tiny();
         let m = cfg.init(&device).unwrap();
         let z = Tensor::<4>::random([4, 12, 7, 32], Distribution::Normal(0.0, 1.0), &device);
         let c = Conditioning {
@@ -156,7 +153,7 @@ mod halves {
             let apart = m.forward(z.clone(), &t, &c, &mut NoControl);
             let mut heat = HeatMap::new(2);
             let apart_heat = m.forward(z.clone(), &t, &c, &mut heat);
-            let mut whole = WholeBatch(HeatMap::new(2));
+            let mut whole = OneBatch(HeatMap::new(2));
             let one = m.forward(z.clone(), &t, &c, &mut whole);
             let d: f32 = (apart_heat - apart.clone()).abs().max().into_scalar();
             assert_eq!(d, 0.0, "recording the heat map changed the motion");
@@ -172,19 +169,11 @@ mod halves {
         assert_eq!(heat_apart.dims(), [2, 12 * 7, 10], "the conditional rows only");
     }
 
-    /// An edit controller that watches every row: the lockstep batch stays whole.
-    struct WholeEdit(crate::editing::EditController);
-    impl AttentionController for WholeEdit {
-        fn attention(&mut self, site: AttnSite, w: Tensor<4>) -> Tensor<4> {
-            self.0.attention(site, w)
-        }
-    }
-
     #[test]
     fn an_edit_with_its_halves_apart_equals_the_whole_lockstep_batch() {
         use crate::editing::{CrossEdit, EditController, MirrorMode};
         let device = Device::default();
-        let cfg = DenoiserConfig { dim: 32, heads: 4, ff_dim: 64, layers: 3, ..DenoiserConfig::paper() };
+        let cfg = tiny();
         let m = cfg.init(&device).unwrap();
         let frames = 6;
         // [source uncond, edit uncond, source cond, edit cond]
@@ -200,7 +189,7 @@ mod halves {
             let (apart, whole, heat) = pool.install(|| {
                 let mut ctrl = EditController::new(cross.clone(), 0.5, 10, frames);
                 let apart = m.forward(z.clone(), &t, &c, &mut ctrl);
-                let mut whole = WholeEdit(EditController::new(cross.clone(), 0.5, 10, frames));
+                let mut whole = OneBatch(EditController::new(cross.clone(), 0.5, 10, frames));
                 let one = m.forward(z.clone(), &t, &c, &mut whole);
                 let [a, b] = [ctrl.heat[1].clone().unwrap(), whole.0.heat[1].clone().unwrap()];
                 (apart, one, (a - b).abs().max().into_scalar::<f32>())
