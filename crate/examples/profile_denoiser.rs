@@ -1,7 +1,9 @@
 //! Where one denoiser forward spends its time: the whole forward (batch 2,
 //! 49 × 7 latent tokens), one layer, and each of its sub-blocks timed alone.
 //! `cargo run --release -p salad --example profile_denoiser -- [paper|web|small] [flex|ndarray] [forward]`
-//! (`forward`: the whole forward only).
+//! (`forward`: the whole forward only). `PROFILE_BATCH=1 RAYON_NUM_THREADS=1`
+//! times the layer's parts for one guidance half on one core, as the
+//! halves-apart forward runs them.
 //! Plain timings (mean of repeats after one warm-up), not a benchmark: the
 //! README's numbers come from `cargo bench -p salad --bench denoiser`.
 
@@ -63,11 +65,14 @@ fn main() -> Result<(), String> {
     if args.get(2).map(|s| s.as_str()) == Some("forward") {
         return Ok(());
     }
+    // One guidance half as the halves-apart forward runs it: PROFILE_BATCH=1 RAYON_NUM_THREADS=1.
+    let b: usize = std::env::var("PROFILE_BATCH").ok().and_then(|v| v.parse().ok()).unwrap_or(b);
     let layer = LayerConfig { dim: d, heads: cfg.heads, ff_dim: cfg.ff_dim, dropout: cfg.dropout }.init(&dev);
     let x = Tensor::<4>::random([b, t, j, d], normal, &dev);
     let memory = Tensor::<3>::random([b, l, d], normal, &dev);
     let emb = Tensor::<2>::random([b, d], normal, &dev);
-    let masks = Masks { frames: Some(padding_mask(&[t, t], t, j, &dev)), text: Some(padding_mask(&[2, l], l, 1, &dev)) };
+    let text_lengths: Vec<usize> = (0..b).map(|i| if i == 0 && b > 1 { 2 } else { l }).collect();
+    let masks = Masks { frames: Some(padding_mask(&vec![t; b], t, j, &dev)), text: Some(padding_mask(&text_lengths, l, 1, &dev)) };
     let reps = 30;
     time("one layer", reps, || {
         layer.forward(x.clone(), memory.clone(), emb.clone(), &masks, 0, &mut NoControl).into_data();

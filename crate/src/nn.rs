@@ -6,8 +6,8 @@
 //! `examples/profile_denoiser.rs`), and the attention weights
 //! softmax(S / √d + mask) as seven passes over the scores, one of them libm's
 //! `expf`. On a plain CPU device (flex or ndarray, no autodiff) each runs
-//! here as one pass of a branch-free polynomial that the compiler
-//! vectorizes. Everywhere else (WebGPU, training under autodiff) they are
+//! here as a few passes of branch-free polynomials that the compiler
+//! vectorizes (with AVX2 where the CPU has it, `wide_simd`). Everywhere else (WebGPU, training under autodiff) they are
 //! burn's own ops.
 
 use burn::tensor::activation;
@@ -24,7 +24,7 @@ pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     let mut data = x.into_data();
     match data.as_mut_slice::<f32>() {
         Ok(values) => {
-            values.iter_mut().for_each(|v| *v = 0.5 * *v * (1.0 + erf(*v * std::f32::consts::FRAC_1_SQRT_2)));
+            wide_simd(|| values.iter_mut().for_each(|v| *v = 0.5 * *v * (1.0 + erf(*v * std::f32::consts::FRAC_1_SQRT_2))));
             Tensor::from_data(data, &device)
         }
         Err(_) => activation::gelu(Tensor::from_data(data, &device)),
@@ -35,6 +35,24 @@ pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
 pub(crate) fn is_plain_cpu(device: &Device) -> bool {
     // Equality looks through autodiff, hence the first test.
     !device.is_autodiff() && (*device == Device::flex() || *device == Device::ndarray())
+}
+
+/// Runs `f` compiled for AVX2 where the CPU has it. Native builds target
+/// baseline x86-64 (SSE2, 4 lanes), which halves the speed of the loops
+/// here; burn's matmuls pick their kernels at run time the same way. Only
+/// plain adds and multiplies (no FMA): both paths give the same bits.
+#[inline(always)]
+pub fn wide_simd<R>(f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2<R>(f: impl FnOnce() -> R) -> R {
+            f()
+        }
+        // SAFETY: the CPU was just found to have AVX2.
+        return unsafe { avx2(f) };
+    }
+    f()
 }
 
 /// softmax(scores / divisor + mask) over the last axis: attention weights
@@ -57,29 +75,59 @@ pub fn attention_softmax(scores: Tensor<4>, divisor: f64, mask: Option<Tensor<4>
         Ok(v) => v,
         Err(_) => return softmax_of(Tensor::from_data(data, &device), divisor, mask.map(|m| Tensor::from_data(m, &device))),
     };
-    let div = divisor as f32;
-    let softmax_row = |(r, row): (usize, &mut [f32])| {
-        match keys {
-            Some(m) => {
-                let b = if mask_rows == 1 { 0 } else { r / (h * lq) };
-                row.iter_mut().zip(&m[b * lk..(b + 1) * lk]).for_each(|(x, m)| *x = *x / div + m);
-            }
-            None => row.iter_mut().for_each(|x| *x /= div),
-        }
-        let max = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-        row.iter_mut().for_each(|x| *x = exp(*x - max));
-        let sum: f32 = row.iter().sum();
-        row.iter_mut().for_each(|x| *x /= sum);
+    let inv_div = 1.0 / divisor as f32;
+    const ROWS: usize = 256;
+    let softmax_rows = |(block, rows): (usize, &mut [f32])| {
+        let mask_of = |i: usize| {
+            let b = if mask_rows == 1 { 0 } else { (block * ROWS + i) / (h * lq) };
+            keys.map(|m| &m[b * lk..(b + 1) * lk])
+        };
+        wide_simd(|| softmax_block(rows, lk, inv_div, mask_of))
     };
-    // Rows in parallel natively: one batch of a lockstep edit has every core free.
+    // Blocks of rows in parallel natively: one batch of a lockstep edit has every core free.
     #[cfg(not(target_arch = "wasm32"))]
     {
         use rayon::prelude::*;
-        values.par_chunks_exact_mut(lk).enumerate().with_min_len(256).for_each(softmax_row);
+        values.par_chunks_mut(ROWS * lk).enumerate().for_each(softmax_rows);
     }
     #[cfg(target_arch = "wasm32")]
-    values.chunks_exact_mut(lk).enumerate().for_each(softmax_row);
+    values.chunks_mut(ROWS * lk).enumerate().for_each(softmax_rows);
     Tensor::from_data(data, &device)
+}
+
+/// Rows of `lk` in place: x·inv_div + mask, then softmax. The exp runs over
+/// the whole block at once, so it vectorizes however short the rows are (the
+/// skeletal attention's have 7 keys); the sums and maxima run over eight
+/// lanes, as a float fold is a serial chain.
+#[inline(always)]
+fn softmax_block<'m>(rows: &mut [f32], lk: usize, inv_div: f32, mask_of: impl Fn(usize) -> Option<&'m [f32]>) {
+    for (i, row) in rows.chunks_exact_mut(lk).enumerate() {
+        match mask_of(i) {
+            Some(m) => row.iter_mut().zip(m).for_each(|(x, m)| *x = *x * inv_div + m),
+            None => row.iter_mut().for_each(|x| *x *= inv_div),
+        }
+        let max = lanes(row, f32::NEG_INFINITY, f32::max);
+        row.iter_mut().for_each(|x| *x -= max);
+    }
+    rows.iter_mut().for_each(|x| *x = exp(*x));
+    for row in rows.chunks_exact_mut(lk) {
+        let inv_sum = 1.0 / lanes(row, 0.0, |a, b| a + b);
+        row.iter_mut().for_each(|x| *x *= inv_sum);
+    }
+}
+
+/// A reduction over eight lanes, then across them.
+#[inline(always)]
+fn lanes(row: &[f32], init: f32, op: impl Fn(f32, f32) -> f32) -> f32 {
+    let mut acc = [init; 8];
+    let chunks = row.chunks_exact(8);
+    let tail = chunks.remainder().iter().fold(init, |a, &b| op(a, b));
+    for c in chunks {
+        for i in 0..8 {
+            acc[i] = op(acc[i], c[i]);
+        }
+    }
+    acc.iter().fold(tail, |a, &b| op(a, b))
 }
 
 /// The same through burn's ops.
@@ -187,7 +235,8 @@ mod tests {
         use burn::tensor::Distribution;
         #[allow(deprecated)]
         for device in [Device::flex(), Device::ndarray()] {
-            let scores = Tensor::<4>::random([3, 2, 5, 6], Distribution::Normal(0.0, 4.0), &device);
+            // 3 × 4 × 50 = 600 rows: blocks of 256 rows cross the masks' rows.
+            let scores = Tensor::<4>::random([3, 4, 50, 6], Distribution::Normal(0.0, 4.0), &device);
             let lengths = [6, 4, 1];
             let keys: Vec<f32> = lengths.iter().flat_map(|&l| (0..6).map(move |i| if i < l { 0.0 } else { -1e9 })).collect();
             let per_row = Tensor::<4>::from_data(TensorData::new(keys, [3, 1, 1, 6]), &device);
@@ -203,6 +252,19 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn avx2_and_baseline_simd_give_the_same_bits() {
+        let values: Vec<f32> = grid().iter().map(|x| x * 7.0).collect();
+        let mask: Vec<f32> = (0..7).map(|i| if i < 5 { 0.0 } else { -1e9 }).collect();
+        let run = |wide: bool| {
+            let mut v = values[..24_000 - 24_000 % 7].to_vec();
+            let f = |v: &mut Vec<f32>| softmax_block(v, 7, 0.3, |i| (i % 2 == 0).then_some(&mask[..]));
+            if wide { wide_simd(|| f(&mut v)) } else { f(&mut v) }
+            v.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        };
+        assert_eq!(run(true), run(false));
     }
 
     #[test]
