@@ -20,7 +20,6 @@ const TEXT_LEN: usize = 16;
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-
 #[allow(deprecated)]
 fn devices() -> Vec<(&'static str, Device)> {
     vec![("flex", Device::flex()), ("ndarray", Device::ndarray())]

@@ -33,7 +33,6 @@ fn time(name: &str, reps: usize, mut f: impl FnMut()) {
     println!("{name:<44} {:8.3} ms median {:8.3} ms min", ms[reps / 2], ms[0]);
 }
 
-
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let cfg = DenoiserConfig::preset(args.first().map_or("paper", |s| s))?;

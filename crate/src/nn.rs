@@ -7,8 +7,8 @@
 //! softmax(S / √d + mask) as seven passes over the scores, one of them libm's
 //! `expf`. On a plain CPU device (flex or ndarray, no autodiff) each runs
 //! here as a few passes of branch-free polynomials that the compiler
-//! vectorizes (with AVX2 where the CPU has it, `wide_simd`). Everywhere else (WebGPU, training under autodiff) they are
-//! burn's own ops.
+//! vectorizes (with AVX2 where the CPU has it, `wide_simd`). Everywhere else
+//! (WebGPU, training under autodiff) they are burn's own ops.
 
 use burn::tensor::activation;
 use burn::tensor::{DType, Device, Tensor};
@@ -24,11 +24,16 @@ pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     let mut data = x.into_data();
     match data.as_mut_slice::<f32>() {
         Ok(values) => {
-            wide_simd(|| values.iter_mut().for_each(|v| *v = 0.5 * *v * (1.0 + erf(*v * std::f32::consts::FRAC_1_SQRT_2))));
+            wide_simd(|| gelu_in_place(values));
             Tensor::from_data(data, &device)
         }
         Err(_) => activation::gelu(Tensor::from_data(data, &device)),
     }
+}
+
+#[inline(always)]
+fn gelu_in_place(values: &mut [f32]) {
+    values.iter_mut().for_each(|v| *v = 0.5 * *v * (1.0 + erf(*v * std::f32::consts::FRAC_1_SQRT_2)));
 }
 
 #[allow(deprecated)]
@@ -258,13 +263,16 @@ mod tests {
     fn avx2_and_baseline_simd_give_the_same_bits() {
         let values: Vec<f32> = grid().iter().map(|x| x * 7.0).collect();
         let mask: Vec<f32> = (0..7).map(|i| if i < 5 { 0.0 } else { -1e9 }).collect();
-        let run = |wide: bool| {
-            let mut v = values[..24_000 - 24_000 % 7].to_vec();
-            let f = |v: &mut Vec<f32>| softmax_block(v, 7, 0.3, |i| (i % 2 == 0).then_some(&mask[..]));
+        // Generic, not `dyn`: the pass must inline into the AVX2 function.
+        fn run(rows: &[f32], wide: bool, f: impl Fn(&mut [f32])) -> Vec<u32> {
+            let mut v = rows.to_vec();
             if wide { wide_simd(|| f(&mut v)) } else { f(&mut v) }
-            v.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
-        };
-        assert_eq!(run(true), run(false));
+            v.iter().map(|x| x.to_bits()).collect()
+        }
+        let rows = &values[..values.len() / 7 * 7];
+        let softmax = |v: &mut [f32]| softmax_block(v, 7, 0.3, |i| (i % 2 == 0).then_some(&mask[..]));
+        assert_eq!(run(rows, true, softmax), run(rows, false, softmax));
+        assert_eq!(run(rows, true, gelu_in_place), run(rows, false, gelu_in_place));
     }
 
     #[test]
