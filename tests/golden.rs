@@ -78,7 +78,9 @@ fn extract_features_reproduces_official_features() {
     let err = |t: usize, r: std::ops::Range<usize>| {
         r.map(|k| (mine.row(t)[k] - vecs.data[t * 263 + k]).abs()).fold(0f32, f32::max)
     };
-    for (name, r, tol) in [("root", l.root(), 2e-5), ("ric", l.ric(), 2e-5), ("rot", l.rot(), 5e-5), ("vel", l.vel(), 2e-5)] {
+    for (name, r, tol) in
+        [("root", l.root(), 2e-5), ("ric", l.ric(), 2e-5), ("rot", l.rot(), 5e-5), ("vel", l.vel(), 2e-5)]
+    {
         let max_err = (0..=100).map(|t| err(t, r.clone())).fold(0f32, f32::max);
         let tail = (101..169).map(|t| err(t, r.clone())).fold(0f32, f32::max);
         println!("{name:5} frames 0-100 max error {max_err:.2e} (tolerance {tol:.0e}); frames 101-168 {tail:.2e}");
@@ -95,6 +97,11 @@ fn extract_features_reproduces_official_features() {
 fn canonicalize_is_idempotent_on_official_joints() {
     let joints = joints_of(&reference("new_joints_012314.npy"));
     let c = salad::motion::features::canonicalize(&HUMANML3D, &joints);
-    let max = c.iter().zip(&joints).flat_map(|(a, b)| a.iter().zip(b)).flat_map(|(p, q)| (0..3).map(move |k| (p[k] - q[k]).abs())).fold(0f64, f64::max);
+    let max = c
+        .iter()
+        .zip(&joints)
+        .flat_map(|(a, b)| a.iter().zip(b))
+        .flat_map(|(p, q)| (0..3).map(move |k| (p[k] - q[k]).abs()))
+        .fold(0f64, f64::max);
     assert!(max < 1e-5, "{max}");
 }

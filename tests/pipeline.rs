@@ -33,7 +33,15 @@ fn model() -> &'static Salad {
         let vae = Vae::new(&VaeConfig::web(), &device).unwrap();
         let denoiser = small_config().init(&device).unwrap();
         let normalizer = Normalizer::new(vec![0.0; 263], vec![1.0; 263]).unwrap();
-        Salad { vae, denoiser, text, normalizer, schedule: NoiseSchedule::salad(), limits: Limits::default(), foot_lock: true }
+        Salad {
+            vae,
+            denoiser,
+            text,
+            normalizer,
+            schedule: NoiseSchedule::salad(),
+            limits: Limits::default(),
+            foot_lock: true,
+        }
     })
 }
 
@@ -127,7 +135,11 @@ fn a_batch_equals_its_single_generations() {
         let single = m.generate(r, &mut none()).unwrap();
         assert_eq!(b.frames, single.frames);
         assert_eq!(b.attention.words, single.attention.words);
-        assert!(max_diff(&b.features, &single.features) < 1e-3, "features differ by {}", max_diff(&b.features, &single.features));
+        assert!(
+            max_diff(&b.features, &single.features) < 1e-3,
+            "features differ by {}",
+            max_diff(&b.features, &single.features)
+        );
         assert!(max_diff(&b.attention.data, &single.attention.data) < 1e-4);
     }
     let mixed = [req("a person walks"), GenerateRequest { steps: 5, ..req("a person walks") }];
@@ -145,7 +157,11 @@ fn bad_arguments_are_errors() {
     assert!(bad(GenerateRequest { guidance: f64::NAN, ..req("walk") }).contains("guidance"));
     assert!(bad(req("")).contains("empty"));
     assert!(bad(req(&"walk ".repeat(100))).contains("tokens"));
-    let e = EditRequest { source: req("a person walks"), edit: Edit::Reweight { word: "jumps".into(), scale: 2.0 }, self_attn_fraction: 0.2 };
+    let e = EditRequest {
+        source: req("a person walks"),
+        edit: Edit::Reweight { word: "jumps".into(), scale: 2.0 },
+        self_attn_fraction: 0.2,
+    };
     assert!(m.edit(&e, &mut none()).unwrap_err().to_string().contains("not in the prompt"));
     let e = EditRequest { edit: Edit::Reweight { word: "walks".into(), scale: 5.0 }, ..e };
     assert!(m.edit(&e, &mut none()).unwrap_err().to_string().contains("between -3 and 3"));
@@ -181,7 +197,16 @@ fn edits_reduce_to_generation() {
         Edit::Reweight { word: "right".into(), scale: 1.0 },
         Edit::Refine { target: "a person waves the right hand".into() },
     ] {
-        let (src, out) = m.edit(&EditRequest { source: req("a person waves the right hand"), edit: edit.clone(), self_attn_fraction: 0.2 }, &mut none()).unwrap();
+        let (src, out) = m
+            .edit(
+                &EditRequest {
+                    source: req("a person waves the right hand"),
+                    edit: edit.clone(),
+                    self_attn_fraction: 0.2,
+                },
+                &mut none(),
+            )
+            .unwrap();
         assert!(close(&src.joints, &out.joints) < 1e-5, "{edit:?}: edit of an identical prompt changed the motion");
         assert!(close(&src.joints, &plain.joints) < 1e-3, "{edit:?}: the source branch differs from plain generation");
     }
@@ -189,12 +214,28 @@ fn edits_reduce_to_generation() {
     // self-attention is plain generation of the target prompt.
     let target = "a person waves the left hand";
     let (_, swapped) = m
-        .edit(&EditRequest { source: req("a person waves the right hand"), edit: Edit::WordSwap { target: target.into(), source_fraction: 0.0 }, self_attn_fraction: 0.0 }, &mut none())
+        .edit(
+            &EditRequest {
+                source: req("a person waves the right hand"),
+                edit: Edit::WordSwap { target: target.into(), source_fraction: 0.0 },
+                self_attn_fraction: 0.0,
+            },
+            &mut none(),
+        )
         .unwrap();
     let direct = m.generate(&req(target), &mut none()).unwrap();
     assert!(close(&swapped.joints, &direct.joints) < 1e-3);
     // A real edit changes the motion.
-    let (src, mirrored) = m.edit(&EditRequest { source: req("a person waves the right hand"), edit: Edit::Mirror { mode: "all".into() }, self_attn_fraction: 0.2 }, &mut none()).unwrap();
+    let (src, mirrored) = m
+        .edit(
+            &EditRequest {
+                source: req("a person waves the right hand"),
+                edit: Edit::Mirror { mode: "all".into() },
+                self_attn_fraction: 0.2,
+            },
+            &mut none(),
+        )
+        .unwrap();
     assert!(close(&src.joints, &mirrored.joints) > 1e-4);
 }
 
@@ -246,7 +287,9 @@ fn denoiser_training_learns_resumes_and_fine_tunes() {
     let clip = |frames: usize, k: usize| LatentClip {
         frames,
         // Smooth in time, distinct per body part, channel and clip.
-        mu: (0..frames * 7 * 32).map(|i| (0.3 * (i / 224) as f32 + 0.9 * (i / 32 % 7) as f32 + 0.2 * (i % 32) as f32 + k as f32).sin()).collect(),
+        mu: (0..frames * 7 * 32)
+            .map(|i| (0.3 * (i / 224) as f32 + 0.9 * (i / 32 % 7) as f32 + 0.2 * (i % 32) as f32 + k as f32).sin())
+            .collect(),
         logvar: vec![-8.0; frames * 7 * 32],
         captions: vec![captions[1 + k % 2].to_string()],
     };
@@ -268,10 +311,15 @@ fn denoiser_training_learns_resumes_and_fine_tunes() {
     let dev = Device::flex().autodiff();
     train(&dev, &cfg, &clips, &clips, &cache, &dir, false, &mut Quiet).unwrap();
     let rows = |d: &std::path::Path| -> Vec<serde_json::Value> {
-        std::fs::read_to_string(d.join("log.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+        std::fs::read_to_string(d.join("log.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
     };
     let log = rows(&dir);
-    let train_loss: Vec<f64> = log.iter().filter(|r| r["kind"] == "train").map(|r| r["loss"].as_f64().unwrap()).collect();
+    let train_loss: Vec<f64> =
+        log.iter().filter(|r| r["kind"] == "train").map(|r| r["loss"].as_f64().unwrap()).collect();
     let val_loss: Vec<f64> = log.iter().filter(|r| r["kind"] == "val").map(|r| r["loss"].as_f64().unwrap()).collect();
     assert_eq!((train_loss.len(), val_loss.len()), (4, 4));
     assert!(val_loss[3] < 0.8 * val_loss[0], "validation loss {val_loss:?}");
@@ -279,7 +327,8 @@ fn denoiser_training_learns_resumes_and_fine_tunes() {
         assert!(dir.join(f).exists(), "{f}");
     }
     // Resume to 210 steps: the log goes on from step 200.
-    train(&dev, &DenoiserTrainConfig { max_steps: 210, ..cfg.clone() }, &clips, &clips, &cache, &dir, true, &mut Quiet).unwrap();
+    train(&dev, &DenoiserTrainConfig { max_steps: 210, ..cfg.clone() }, &clips, &clips, &cache, &dir, true, &mut Quiet)
+        .unwrap();
     let steps: Vec<u64> = rows(&dir).iter().filter_map(|r| r["step"].as_u64()).collect();
     assert_eq!(*steps.last().unwrap(), 210);
     // A different architecture refuses to resume.
@@ -291,6 +340,43 @@ fn denoiser_training_learns_resumes_and_fine_tunes() {
     train(&dev, &ft, &clips, &clips, &cache, &dir.join("ft"), false, &mut Quiet).unwrap();
     assert_eq!(std::fs::read(dir.join("ft/denoiser.bin")).unwrap(), std::fs::read(&init).unwrap());
     let wrong = DenoiserTrainConfig { denoiser: other.denoiser, ..ft.clone() };
-    assert!(train(&dev, &wrong, &clips, &clips, &cache, &dir.join("ft2"), false, &mut Quiet).unwrap_err().contains("differs"));
+    assert!(train(&dev, &wrong, &clips, &clips, &cache, &dir.join("ft2"), false, &mut Quiet)
+        .unwrap_err()
+        .contains("differs"));
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Re-weighting scales every token of the word wherever it occurs, as Prompt-to-Prompt's
+/// `get_word_inds` does for a word given as text; a word split into pieces gives all of them.
+#[test]
+fn reweighting_takes_every_occurrence_and_piece_of_the_word() {
+    let tok = model().text.tokenizer();
+    let t = tok.encode("a person raises the right hand, then the right foot").unwrap();
+    let right = salad::pipeline::word_tokens(&t, "RIGHT").unwrap();
+    assert_eq!(right.len(), 2, "{right:?}");
+    assert!(right.iter().all(|&i| t.word_ids[i].is_some_and(|w| t.words[w as usize] == "right")));
+    let t = tok.encode("a person pirouettes").unwrap();
+    let pieces = salad::pipeline::word_tokens(&t, "pirouettes").unwrap();
+    assert!(pieces.len() > 1 && pieces.windows(2).all(|w| w[1] == w[0] + 1), "{pieces:?}");
+    assert!(salad::pipeline::word_tokens(&t, "jumps").is_err());
+}
+
+/// The word swap's source share defaults to the official code's 0.2 on every surface.
+#[test]
+fn every_surface_defaults_to_the_papers_source_share() {
+    use salad::pipeline::DEFAULT_SOURCE_FRACTION;
+    assert_eq!(DEFAULT_SOURCE_FRACTION, 0.2);
+    let e: Edit = serde_json::from_str(r#"{"kind":"word_swap","target":"a person runs"}"#).unwrap();
+    assert_eq!(e, Edit::WordSwap { target: "a person runs".into(), source_fraction: DEFAULT_SOURCE_FRACTION });
+    let page = std::fs::read_to_string(root().join("web/index.html")).unwrap();
+    let input = page.split("id=\"swapTau\"").nth(1).and_then(|r| r.split('>').next()).expect("the page's swap input");
+    assert!(input.contains(&format!("value=\"{DEFAULT_SOURCE_FRACTION}\"")), "page: {input}");
+    let npm = std::fs::read_to_string(root().join("web/npm/README.md")).unwrap();
+    for (i, _) in npm.match_indices("source_fraction:") {
+        assert!(
+            npm[i..].starts_with(&format!("source_fraction: {DEFAULT_SOURCE_FRACTION}")),
+            "npm README: {}",
+            &npm[i..i + 30]
+        );
+    }
 }

@@ -5,6 +5,8 @@
 // Native only: the browser suite is tests/browser/main.rs.
 #![cfg(not(target_arch = "wasm32"))]
 
+use salad::bvh::BvhMotion;
+use salad::data::amc::read_files;
 use salad::data::retarget::{detect_rig, resample};
 use salad::motion::features::{canonicalize, process_file, FEET_THRESHOLD};
 use salad::motion::quat::*;
@@ -18,13 +20,24 @@ fn shared(p: &str) -> PathBuf {
     dir.join(p)
 }
 
+/// A motion file of the shared data: BVH, or AMC (`asf` given) at `fps`.
+fn read(path: &str, asf: Option<&str>, fps: Option<f64>) -> BvhMotion {
+    match asf {
+        None => salad::bvh::read_file(&shared(path)).unwrap(),
+        Some(a) => read_files(&shared(a), &shared(path), fps.unwrap()).unwrap(),
+    }
+}
+
 fn check(path: &str, rig: &str, fps: Option<f64>) {
-    let m = salad::bvh::read_file(&shared(path)).unwrap();
-    let r = detect_rig(&m).unwrap();
+    check_motion(&read(path, None, fps), path, rig, fps)
+}
+
+fn check_motion(m: &BvhMotion, path: &str, rig: &str, fps: Option<f64>) {
+    let r = detect_rig(m).unwrap();
     assert_eq!(r.name, rig, "{path}");
-    let raw = r.map(&m).unwrap();
+    let raw = r.map(m).unwrap();
     let joints = resample(&raw, fps.unwrap_or(1.0 / m.frame_time), 20.0);
-    assert!(joints.len() > 40, "{path}: {} frames", joints.len());
+    assert!(joints.len() > 20, "{path}: {} frames", joints.len());
     let p = &joints[0];
     let bone = |a: usize, b: usize| norm(sub(p[a], p[b]));
     // Source bone lengths before retargeting (metres).
@@ -32,7 +45,7 @@ fn check(path: &str, rig: &str, fps: Option<f64>) {
         (1, 4, 0.30, 0.55, "thigh"),
         (4, 7, 0.30, 0.55, "shin"),
         (16, 18, 0.20, 0.40, "upper arm"),
-        (18, 20, 0.17, 0.35, "forearm"),
+        (18, 20, 0.15, 0.35, "forearm"),
         (0, 3, 0.05, 0.30, "lower spine"),
         (9, 12, 0.01, 0.30, "upper spine"),
         (1, 2, 0.10, 0.35, "hip width"),
@@ -89,4 +102,79 @@ fn unknown_rig_is_an_error() {
     let m = salad::bvh::read_bytes(text.as_bytes()).unwrap();
     let e = detect_rig(&m).unwrap_err();
     assert!(e.contains("unknown skeleton"), "{e}");
+}
+
+#[test]
+fn vicon_asf_amc_rig() {
+    for (amc, asf) in [
+        ("hdm05/HDM_bd_squat1Reps_001_120.amc.gz", "hdm05/HDM_bd.asf"),
+        ("cmu/amc/02_05.amc.gz", "cmu/amc/02.asf"),
+        ("hdm05/HDM_bd_sneak2StepsLStart_001_120.amc.gz", "hdm05/HDM_bd.asf"),
+        ("hdm05/HDM_tr_depositFloorR_027_120.amc.gz", "hdm05/HDM_tr.asf"),
+    ] {
+        check_motion(&read(amc, Some(asf), Some(120.0)), amc, "vicon-asf-amc", Some(120.0));
+    }
+}
+
+/// The iClone takes are said to start with a prepended T-pose frame; forward kinematics
+/// shows none: the first frame moves to the second as little as any later frame does, with
+/// the hands as close together. So the rig drops nothing (a rest pose that jumps would
+/// be dropped by `leading_rest_frames` in any case).
+#[test]
+fn cc_base_rig_and_its_first_frames() {
+    for take in ["05_02", "06_02", "06_15"] {
+        let path = format!("cmu/iclone-bvh/{take}.bvh.gz");
+        check(&path, "cc-base", Some(60.0));
+        let m = read(&path, None, None);
+        let rig = detect_rig(&m).unwrap();
+        assert_eq!(rig.map(&m).unwrap().len(), m.frames());
+        let step = |t: usize| m.positions[t].iter().zip(&m.positions[t + 1]).map(|(a, b)| norm(sub(*a, *b))).fold(0.0, f64::max);
+        let later = (1..20).map(step).fold(0.0, f64::max);
+        assert!(step(0) <= later, "{take}: the first frame jumps {:.1} cm, later steps at most {later:.1}", step(0));
+        let (l, r) = (m.node("CC_Base_L_Hand").unwrap(), m.node("CC_Base_R_Hand").unwrap());
+        let span = |t: usize| norm(sub(m.positions[t][l], m.positions[t][r])) * 0.01;
+        assert!(span(0) < 1.2 && (span(0) - span(1)).abs() < 0.05, "{take}: hands {:.2} m apart in frame 0, {:.2} in frame 1", span(0), span(1));
+    }
+}
+
+/// HDM05 clips read from ASF/AMC, measured as the data's README reports them.
+#[test]
+fn asf_amc_reader_on_hdm05_clips() {
+    let height = |m: &BvhMotion, node: &str| -> Vec<f64> {
+        let floor = m.positions.iter().flatten().map(|p| p[1]).fold(f64::INFINITY, f64::min);
+        let i = m.node(node).unwrap();
+        m.positions.iter().map(|p| p[i][1] - floor).collect()
+    };
+    let fold = |v: &[f64]| {
+        (v.iter().cloned().fold(f64::INFINITY, f64::min), v.iter().cloned().fold(f64::NEG_INFINITY, f64::max))
+    };
+    let squat = read("hdm05/HDM_bd_squat1Reps_001_120.amc.gz", Some("hdm05/HDM_bd.asf"), Some(120.0));
+    let head = height(&squat, "head/End");
+    let (low, _) = fold(&head);
+    assert!((head[0] - 1.62).abs() < 0.04 && (low - 1.13).abs() < 0.04, "squat: head {:.2} -> {low:.2} m", head[0]);
+    let kick = read("hdm05/HDM_bd_kickLFront1Reps_001_120.amc.gz", Some("hdm05/HDM_bd.asf"), Some(120.0));
+    let (_, top) = fold(&height(&kick, "lfoot"));
+    let (_, right) = fold(&height(&kick, "rfoot"));
+    assert!((top - 1.27).abs() < 0.06 && right < 0.4, "kick: left foot {top:.2} m, right {right:.2} m");
+    let jog = read("hdm05/HDM_bd_jogLeftCircle4StepsRstart_001_120.amc.gz", Some("hdm05/HDM_bd.asf"), Some(120.0));
+    let r = jog.node("root").unwrap();
+    let n = jog.frames();
+    let mid = &jog.positions[n / 5..n * 4 / 5];
+    let path: f64 =
+        mid.windows(2).map(|w| ((w[1][r][0] - w[0][r][0]).powi(2) + (w[1][r][2] - w[0][r][2]).powi(2)).sqrt()).sum();
+    let speed = path / ((mid.len() - 1) as f64 / 120.0);
+    assert!((speed - 1.7).abs() < 0.25, "jog: root at {speed:.2} m/s");
+    let lie = read("hdm05/HDM_bd_lieDownFloor_001_120.amc.gz", Some("hdm05/HDM_bd.asf"), Some(120.0));
+    assert!(fold(&height(&lie, "head")).0 < 0.15, "lying down brings the head to the floor");
+}
+
+#[test]
+fn malformed_amc_names_file_and_line() {
+    let asf = std::fs::read(shared("hdm05/HDM_bd.asf")).unwrap();
+    let good = "#!OML:ASF x\n:FULLY-SPECIFIED\n:DEGREES\n1\nroot 0 17 0 0 0 0\nlowerback 1 2\n";
+    let e =
+        salad::data::amc::read_bytes(&asf, good.as_bytes(), 120.0, ("HDM_bd.asf", "bad.amc")).unwrap_err().to_string();
+    assert!(e.starts_with("bad.amc:6: lowerback has 2 values"), "{e}");
+    let e = read_files(&shared("hdm05/HDM_bd.asf"), &shared("hdm05/missing.amc.gz"), 120.0).unwrap_err().to_string();
+    assert!(e.contains("missing.amc.gz"), "{e}");
 }

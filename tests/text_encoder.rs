@@ -91,7 +91,8 @@ fn check_against_fixture(enc: &TextEncoder) -> f32 {
         let tokens = enc.tokenizer().encode_truncated(text).unwrap();
         let want_ids: Vec<u32> = s["ids"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap() as u32).collect();
         assert_eq!(tokens.ids, want_ids, "ids of {text:?}");
-        let want_words: Vec<Option<u32>> = s["word_ids"].as_array().unwrap().iter().map(|x| x.as_u64().map(|w| w as u32)).collect();
+        let want_words: Vec<Option<u32>> =
+            s["word_ids"].as_array().unwrap().iter().map(|x| x.as_u64().map(|w| w as u32)).collect();
         assert_eq!(tokens.word_ids, want_words, "word ids of {text:?}");
         let h = states(enc, text);
         let head: Vec<f32> = h.iter().flat_map(|t| t[..8].to_vec()).collect();
@@ -129,7 +130,11 @@ fn hidden_states_match_numpy_reference_on_ndarray() {
 #[test]
 fn batched_prompts_equal_single_prompts() {
     let enc = encoder();
-    let prompts = ["a person walks forward and then turns around.", "a man jumps.", "someone strolls ahead, then spins back around."];
+    let prompts = [
+        "a person walks forward and then turns around.",
+        "a man jumps.",
+        "someone strolls ahead, then spins back around.",
+    ];
     let out = enc.encode_batch(&prompts).unwrap();
     assert_eq!(out.lengths(), vec![11, 6, 12]);
     let [b, l, h] = out.hidden.dims();
@@ -172,7 +177,10 @@ fn half_precision_weights_stay_close_to_float32() {
     let (dir, manifest) = served_dir();
     let f16_size = std::fs::metadata(dir.join(WEIGHTS_F16_FILE)).unwrap().len();
     let f32_size = std::fs::metadata(weights_dir().join(WEIGHTS_F32_FILE)).unwrap().len();
-    println!("weights: float32 {f32_size} bytes, float16 {f16_size} bytes; tokenizer {} bytes", manifest.tokenizer.bytes);
+    println!(
+        "weights: float32 {f32_size} bytes, float16 {f16_size} bytes; tokenizer {} bytes",
+        manifest.tokenizer.bytes
+    );
     assert_eq!(manifest.weights.bytes, f16_size);
     assert_eq!((manifest.dtype.as_str(), manifest.max_tokens), ("F16", MAX_TOKENS));
     assert!(f16_size < f32_size / 2 + 1_000_000);
@@ -181,7 +189,12 @@ fn half_precision_weights_stay_close_to_float32() {
     assert_eq!(half.weights_sha256(), manifest.weights.sha256);
     let full = encoder();
     let (mut worst, mut worst_rel, mut worst_cos) = (0f32, 0f32, 1f32);
-    for text in ["a person walks forward and then turns around.", "A Man JUMPS up and down!", "", "the stock market fell sharply on tuesday."] {
+    for text in [
+        "a person walks forward and then turns around.",
+        "A Man JUMPS up and down!",
+        "",
+        "the stock market fell sharply on tuesday.",
+    ] {
         let (a, b) = (states(full, text).concat(), states(&half, text).concat());
         let d = max_diff(&a, &b);
         let scale = a.iter().map(|x| x.abs()).fold(0.0, f32::max);
@@ -205,7 +218,8 @@ fn half_precision_weights_stay_close_to_float32() {
 fn checksums_and_corrupt_files_are_clear_errors() {
     let (dir, _) = served_dir();
     let dev = Device::flex();
-    let (m, w, t) = (read(&dir.join(MANIFEST_FILE)), read(&dir.join(WEIGHTS_F16_FILE)), read(&dir.join(TOKENIZER_FILE)));
+    let (m, w, t) =
+        (read(&dir.join(MANIFEST_FILE)), read(&dir.join(WEIGHTS_F16_FILE)), read(&dir.join(TOKENIZER_FILE)));
     let mut tampered = w.clone();
     tampered[w.len() / 2] ^= 1;
     let e = TextEncoder::from_served_bytes(&m, &tampered, &t, &dev).unwrap_err();
@@ -315,7 +329,10 @@ fn tokenizer_handles_non_ascii_emoji_and_long_words() {
     assert_eq!(t.ids[t.tokens_of_word(3)[0]], unk);
     // A prompt of only emoji is not empty: a run of emoji is one word, one [UNK].
     let t = tok.encode("🙂🙂").unwrap();
-    assert_eq!((t.tokens.as_slice(), t.words.as_slice()), (&["[CLS]", "[UNK]", "[SEP]"].map(String::from)[..], &["🙂🙂".to_string()][..]));
+    assert_eq!(
+        (t.tokens.as_slice(), t.words.as_slice()),
+        (&["[CLS]", "[UNK]", "[SEP]"].map(String::from)[..], &["🙂🙂".to_string()][..])
+    );
     // CJK ideographs are split one per word.
     assert_eq!(tok.encode("跳舞").unwrap().words, ["跳", "舞"]);
     // A long word splits into pieces of one word; past 100 characters it is one [UNK].

@@ -28,7 +28,9 @@ fn devices() -> Vec<(&'static str, Device)> {
 fn forward(c: &mut Criterion) {
     let mut g = c.benchmark_group("denoiser_forward");
     g.sample_size(10).measurement_time(Duration::from_secs(4));
-    for (preset, cfg) in [("paper", DenoiserConfig::paper()), ("web", DenoiserConfig::web()), ("small", DenoiserConfig::small())] {
+    for (preset, cfg) in
+        [("paper", DenoiserConfig::paper()), ("web", DenoiserConfig::web()), ("small", DenoiserConfig::small())]
+    {
         for (backend, dev) in devices() {
             let net = cfg.init(&dev).expect("preset");
             for frames in [49, 16] {
@@ -42,11 +44,15 @@ fn forward(c: &mut Criterion) {
                 let flops = 2.0 * cfg.matmul_flops(frames, TEXT_LEN);
                 // Throughput in "elements" = FLOPs: criterion's Gelem/s is GFLOP/s.
                 g.throughput(Throughput::Elements(flops as u64));
-                g.bench_function(&name, |b| b.iter(|| net.forward(z.clone(), &[500, 500], &cond, &mut NoControl).into_data()));
+                g.bench_function(&name, |b| {
+                    b.iter(|| net.forward(z.clone(), &[500, 500], &cond, &mut NoControl).into_data())
+                });
                 if backend == "flex" {
-                    // The same forward as one batch of 2 (before session 11): the halves' gain.
+                    // The same forward as one batch of 2 (as every forward ran before 2026-12-18): the halves' gain.
                     let one = format!("{name}_one_batch");
-                    g.bench_function(&one, |b| b.iter(|| net.forward(z.clone(), &[500, 500], &cond, &mut OneBatch(NoControl)).into_data()));
+                    g.bench_function(&one, |b| {
+                        b.iter(|| net.forward(z.clone(), &[500, 500], &cond, &mut OneBatch(NoControl)).into_data())
+                    });
                 }
             }
         }
@@ -58,7 +64,10 @@ fn generation(c: &mut Criterion) {
     let dir = std::env::var("SALAD_BENCH_MODEL").unwrap_or_else(|_| "build/model-random".into());
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(dir);
     if !dir.join("model.json").exists() {
-        eprintln!("no bundle at {} (salad init-model --out build/model-random): generation benchmark not run", dir.display());
+        eprintln!(
+            "no bundle at {} (salad init-model --out build/model-random): generation benchmark not run",
+            dir.display()
+        );
         return;
     }
     let mut g = c.benchmark_group("generate");
@@ -66,8 +75,16 @@ fn generation(c: &mut Criterion) {
     g.sample_size(10).measurement_time(Duration::from_secs(30));
     for (backend, dev) in devices() {
         let salad = Salad::load_dir(&dir, &dev).expect("bundle");
-        let r = GenerateRequest { prompt: "a person waves with the right hand".into(), frames: 196, steps: 50, guidance: salad::pipeline::DEFAULT_GUIDANCE, seed: 1 };
-        g.bench_function(format!("{backend}/196_frames_50_steps"), |b| b.iter(|| salad.generate(&r, &mut |_, _| true).expect("generation")));
+        let r = GenerateRequest {
+            prompt: "a person waves with the right hand".into(),
+            frames: 196,
+            steps: 50,
+            guidance: salad::pipeline::DEFAULT_GUIDANCE,
+            seed: 1,
+        };
+        g.bench_function(format!("{backend}/196_frames_50_steps"), |b| {
+            b.iter(|| salad.generate(&r, &mut |_, _| true).expect("generation"))
+        });
     }
     g.finish();
 }

@@ -71,7 +71,10 @@ fn main() -> Result<(), String> {
     let memory = Tensor::<3>::random([b, l, d], normal, &dev);
     let emb = Tensor::<2>::random([b, d], normal, &dev);
     let text_lengths: Vec<usize> = (0..b).map(|i| if i == 0 && b > 1 { 2 } else { l }).collect();
-    let masks = Masks { frames: Some(padding_mask(&vec![t; b], t, j, &dev)), text: Some(padding_mask(&text_lengths, l, 1, &dev)) };
+    let masks = Masks {
+        frames: Some(padding_mask(&vec![t; b], t, j, &dev)),
+        text: Some(padding_mask(&text_lengths, l, 1, &dev)),
+    };
     let reps = 30;
     time("one layer", reps, || {
         layer.forward(x.clone(), memory.clone(), emb.clone(), &masks, 0, &mut NoControl).into_data();

@@ -65,7 +65,8 @@ pub fn wide_simd<R>(f: impl FnOnce() -> R) -> R {
 pub fn attention_softmax(scores: Tensor<4>, divisor: f64, mask: Option<Tensor<4>>) -> Tensor<4> {
     let device = scores.device();
     let [n, h, lq, lk] = scores.dims();
-    let key_mask = |m: &Tensor<4>| m.dtype() == DType::F32 && matches!(m.dims(), [r, 1, 1, l] if (r == n || r == 1) && l == lk);
+    let key_mask =
+        |m: &Tensor<4>| m.dtype() == DType::F32 && matches!(m.dims(), [r, 1, 1, l] if (r == n || r == 1) && l == lk);
     if !is_plain_cpu(&device) || scores.dtype() != DType::F32 || !mask.as_ref().is_none_or(key_mask) {
         return softmax_of(scores, divisor, mask);
     }
@@ -78,7 +79,9 @@ pub fn attention_softmax(scores: Tensor<4>, divisor: f64, mask: Option<Tensor<4>
     let mut data = scores.into_data();
     let values = match data.as_mut_slice::<f32>() {
         Ok(v) => v,
-        Err(_) => return softmax_of(Tensor::from_data(data, &device), divisor, mask.map(|m| Tensor::from_data(m, &device))),
+        Err(_) => {
+            return softmax_of(Tensor::from_data(data, &device), divisor, mask.map(|m| Tensor::from_data(m, &device)))
+        }
     };
     let inv_div = 1.0 / divisor as f32;
     const ROWS: usize = 256;
@@ -138,7 +141,13 @@ fn lanes(row: &[f32], init: f32, op: impl Fn(f32, f32) -> f32) -> f32 {
 /// The same through burn's ops.
 fn softmax_of(scores: Tensor<4>, divisor: f64, mask: Option<Tensor<4>>) -> Tensor<4> {
     let s = scores / divisor;
-    activation::softmax(match mask { Some(m) => s + m, None => s }, 3)
+    activation::softmax(
+        match mask {
+            Some(m) => s + m,
+            None => s,
+        },
+        3,
+    )
 }
 
 /// eˣ in f32: 2ⁿ·e^r with n = round(x·log₂e), |r| ≤ ln2/2, e^r by Cephes
@@ -161,7 +170,11 @@ pub fn exp(x: f32) -> f32 {
     let p = p * r + 5.000_000_1e-1;
     let e = p * r * r + r + 1.0;
     let two_n = f32::from_bits(t.to_bits().wrapping_sub(ROUND.to_bits()).wrapping_add(127) << 23);
-    if x < -87.3 { 0.0 } else { e * two_n }
+    if x < -87.3 {
+        0.0
+    } else {
+        e * two_n
+    }
 }
 
 /// erf in f32 as a ratio of odd and even polynomials on [−4, 4] (beyond it
@@ -243,7 +256,8 @@ mod tests {
             // 3 × 4 × 50 = 600 rows: blocks of 256 rows cross the masks' rows.
             let scores = Tensor::<4>::random([3, 4, 50, 6], Distribution::Normal(0.0, 4.0), &device);
             let lengths = [6, 4, 1];
-            let keys: Vec<f32> = lengths.iter().flat_map(|&l| (0..6).map(move |i| if i < l { 0.0 } else { -1e9 })).collect();
+            let keys: Vec<f32> =
+                lengths.iter().flat_map(|&l| (0..6).map(move |i| if i < l { 0.0 } else { -1e9 })).collect();
             let per_row = Tensor::<4>::from_data(TensorData::new(keys, [3, 1, 1, 6]), &device);
             let shared = per_row.clone().narrow(0, 1, 1);
             for mask in [None, Some(per_row), Some(shared)] {
@@ -266,7 +280,11 @@ mod tests {
         // Generic, not `dyn`: the pass must inline into the AVX2 function.
         fn run(rows: &[f32], wide: bool, f: impl Fn(&mut [f32])) -> Vec<u32> {
             let mut v = rows.to_vec();
-            if wide { wide_simd(|| f(&mut v)) } else { f(&mut v) }
+            if wide {
+                wide_simd(|| f(&mut v))
+            } else {
+                f(&mut v)
+            }
             v.iter().map(|x| x.to_bits()).collect()
         }
         let rows = &values[..values.len() / 7 * 7];

@@ -21,7 +21,12 @@ pub fn pack(magic: &[u8; 8], version: u32, config: &impl Serialize, record: &[u8
 
 /// Split a file made by [`pack`] into its config and record, checking the
 /// tag and version; `what` names the file kind in errors.
-pub fn unpack<'a, C: DeserializeOwned>(magic: &[u8; 8], version: u32, bytes: &'a [u8], what: &str) -> Result<(C, &'a [u8]), String> {
+pub fn unpack<'a, C: DeserializeOwned>(
+    magic: &[u8; 8],
+    version: u32,
+    bytes: &'a [u8],
+    what: &str,
+) -> Result<(C, &'a [u8]), String> {
     if bytes.len() < 16 || &bytes[..8] != magic {
         return Err(format!("not a {what} weights file (bad magic number)"));
     }
@@ -43,7 +48,10 @@ pub fn unpack<'a, C: DeserializeOwned>(magic: &[u8; 8], version: u32, bytes: &'a
 /// (`F32` for training runs, `F16` for the shipped weights: half the bytes).
 /// The same parameters give the same bytes: burn's three default metadata
 /// entries come out in a random (HashMap) order, so there is one entry instead.
-pub fn params_to_bytes<M: burn_store::ModuleSnapshot>(model: &M, dtype: burn::tensor::DType) -> Result<Vec<u8>, String> {
+pub fn params_to_bytes<M: burn_store::ModuleSnapshot>(
+    model: &M,
+    dtype: burn::tensor::DType,
+) -> Result<Vec<u8>, String> {
     let mut store = burn_store::SafetensorsStore::from_bytes(None)
         .clear_metadata()
         .metadata("producer", concat!("salad-web ", env!("CARGO_PKG_VERSION"), " (burn-store)"))

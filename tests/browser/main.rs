@@ -48,7 +48,9 @@ fn floats(o: &JsValue, k: &str) -> Vec<f32> {
 }
 
 async fn fetch_json(url: &str) -> JsValue {
-    let f: Function = js_sys::global().unchecked_into::<Object>().pipe(|g| Reflect::get(&g, &"fetch".into()).unwrap().unchecked_into());
+    let f: Function = js_sys::global()
+        .unchecked_into::<Object>()
+        .pipe(|g| Reflect::get(&g, &"fetch".into()).unwrap().unchecked_into());
     let r = JsFuture::from(js_sys::Promise::from(f.call1(&JsValue::NULL, &url.into()).unwrap())).await.unwrap();
     assert!(get(&r, "ok").as_bool().unwrap(), "could not fetch {url}: start tests/browser/serve.py");
     let text: Function = get(&r, "text").unchecked_into();
@@ -98,7 +100,10 @@ async fn parity(g: &Generator, tol: f32) {
     let dj = max_diff(&floats(&m, "joints"), &floats(&want, "joints"));
     let df = max_diff(&floats(&m, "features"), &floats(&want, "features"));
     let da = max_diff(&floats(&get(&m, "attention"), "data"), &floats(&get(&want, "attention"), "data"));
-    assert!(dj < tol && df < tol && da < tol, "generate differs from native: joints {dj}, features {df}, attention {da}");
+    assert!(
+        dj < tol && df < tol && da < tol,
+        "generate differs from native: joints {dj}, features {df}, attention {da}"
+    );
     // The same request with the foot lock off.
     let _ = Reflect::set(&req, &JsValue::from_str("foot_lock"), &JsValue::FALSE);
     let raw = run(g.generate(req, JsValue::UNDEFINED)).await.expect("generate without the foot lock");
@@ -146,14 +151,20 @@ async fn full_small_generation_and_exports() {
         c.set(done);
         true
     });
-    let m = run(g.generate(js(r#"{"prompt":"a person jumps","frames":48,"steps":6,"guidance":5,"seed":3}"#), cb.as_ref().clone())).await.unwrap();
+    let m = run(g.generate(
+        js(r#"{"prompt":"a person jumps","frames":48,"steps":6,"guidance":5,"seed":3}"#),
+        cb.as_ref().clone(),
+    ))
+    .await
+    .unwrap();
     assert_eq!(calls.get(), 6);
     assert_eq!(get(&m, "frames").as_f64(), Some(48.0));
     assert_eq!(get(&m, "fps").as_f64(), Some(20.0));
     assert_eq!(floats(&m, "joints").len(), 48 * 66);
     assert_eq!(floats(&m, "features").len(), 48 * 263);
     let a = get(&m, "attention");
-    let words: Vec<String> = get(&a, "words").dyn_into::<Array>().unwrap().iter().map(|w| w.as_string().unwrap()).collect();
+    let words: Vec<String> =
+        get(&a, "words").dyn_into::<Array>().unwrap().iter().map(|w| w.as_string().unwrap()).collect();
     assert_eq!(words, ["a", "person", "jumps"]);
     assert_eq!(floats(&a, "data").len(), 7 * 12 * 3);
     assert!(floats(&m, "joints").iter().all(|v| v.is_finite()));
@@ -167,7 +178,12 @@ async fn full_small_generation_and_exports() {
     let npy2 = to_npy(&m, Some("joints".into())).unwrap();
     assert!(npy2.length() > 48 * 66 * 4);
     // The same seed gives the same motion.
-    let m2 = run(g.generate(js(r#"{"prompt":"a person jumps","frames":48,"steps":6,"guidance":5,"seed":3}"#), JsValue::UNDEFINED)).await.unwrap();
+    let m2 = run(g.generate(
+        js(r#"{"prompt":"a person jumps","frames":48,"steps":6,"guidance":5,"seed":3}"#),
+        JsValue::UNDEFINED,
+    ))
+    .await
+    .unwrap();
     assert_eq!(max_diff(&floats(&m, "joints"), &floats(&m2, "joints")), 0.0);
 }
 
@@ -197,7 +213,9 @@ async fn bad_arguments_are_errors_and_the_generator_survives() {
     let nan = js(r#"{"prompt":"a person walks","frames":40}"#);
     Reflect::set(&nan, &"guidance".into(), &JsValue::from(f64::NAN)).unwrap();
     assert!(message(&run(g.generate(nan, JsValue::UNDEFINED)).await.unwrap_err()).contains("guidance"));
-    let e = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), JsValue::from(5))).await.unwrap_err();
+    let e = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), JsValue::from(5)))
+        .await
+        .unwrap_err();
     assert!(message(&e).contains("callback"));
     let edit_cases = [
         (r#"{"kind":"teleport"}"#, "teleport"),
@@ -214,14 +232,21 @@ async fn bad_arguments_are_errors_and_the_generator_survives() {
         let m = message(&e);
         assert!(m.contains(want), "{edit}: {m}");
     }
-    assert!(message(&run(g.edit(js(r#"{"prompt":"a person walks","frames":40}"#), JsValue::UNDEFINED)).await.unwrap_err()).contains("edit"));
+    assert!(message(
+        &run(g.edit(js(r#"{"prompt":"a person walks","frames":40}"#), JsValue::UNDEFINED)).await.unwrap_err()
+    )
+    .contains("edit"));
     // Cancel through the callback, then through cancel().
     let stop = Closure::<dyn FnMut(u32, u32) -> bool>::new(|done: u32, _t: u32| done < 2);
-    let e = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":5}"#), stop.as_ref().clone())).await.unwrap_err();
+    let e = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":5}"#), stop.as_ref().clone()))
+        .await
+        .unwrap_err();
     assert_eq!(get(&e, "name").as_string().as_deref(), Some("AbortError"));
     let p = g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":5}"#), JsValue::UNDEFINED);
     // A second run while one is going is refused.
-    let busy = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":1}"#), JsValue::UNDEFINED)).await.unwrap_err();
+    let busy = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":1}"#), JsValue::UNDEFINED))
+        .await
+        .unwrap_err();
     assert!(message(&busy).contains("already running"), "{}", message(&busy));
     g.cancel();
     let e = run(p).await.unwrap_err();
@@ -231,7 +256,8 @@ async fn bad_arguments_are_errors_and_the_generator_survives() {
     assert!(message(&to_bvh(&JsValue::from(1)).unwrap_err()).contains("motion"));
     assert!(message(&to_bvh(&js(r#"{"frames":2,"fps":20,"joints":[1,2,3]}"#)).unwrap_err()).contains("joint values"));
     // Still usable.
-    let m = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), JsValue::UNDEFINED)).await.unwrap();
+    let m =
+        run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), JsValue::UNDEFINED)).await.unwrap();
     assert_eq!(get(&m, "frames").as_f64(), Some(40.0));
 }
 
@@ -266,11 +292,13 @@ async fn text_encoder_matches_native() {
     assert!(cases.length() >= 3, "the fixture holds the text cases");
     #[allow(deprecated)]
     for dev in [burn::tensor::Device::flex(), burn::tensor::Device::ndarray()] {
-        let enc = salad::text::TextEncoder::from_served_bytes(&manifest, &weights, &tokenizer, &dev).expect("encoder loads");
+        let enc =
+            salad::text::TextEncoder::from_served_bytes(&manifest, &weights, &tokenizer, &dev).expect("encoder loads");
         for c in cases.iter() {
             let prompt = get(&c, "text").as_string().unwrap();
             let f = enc.encode(&prompt).expect("encodes");
-            let ids: Vec<u32> = get(&c, "ids").dyn_into::<Array>().unwrap().iter().map(|v| v.as_f64().unwrap() as u32).collect();
+            let ids: Vec<u32> =
+                get(&c, "ids").dyn_into::<Array>().unwrap().iter().map(|v| v.as_f64().unwrap() as u32).collect();
             assert_eq!(f.tokens[0].ids, ids, "{prompt}: token ids");
             let hidden: Vec<f32> = f.hidden.into_data().convert::<f32>().try_into_vec::<f32>().unwrap();
             let d = max_diff(&hidden, &floats(&c, "hidden"));
@@ -281,6 +309,7 @@ async fn text_encoder_matches_native() {
     let mut bad = weights.clone();
     let n = bad.len() / 2;
     bad[n] ^= 0xff;
-    let e = salad::text::TextEncoder::from_served_bytes(&manifest, &bad, &tokenizer, &burn::tensor::Device::flex()).unwrap_err();
+    let e = salad::text::TextEncoder::from_served_bytes(&manifest, &bad, &tokenizer, &burn::tensor::Device::flex())
+        .unwrap_err();
     assert!(e.to_string().to_lowercase().contains("sha") || e.to_string().contains("checksum"), "{e}");
 }

@@ -23,7 +23,13 @@ fn write_browser_reference() {
     #[allow(deprecated)]
     let dev = burn::tensor::Device::ndarray();
     let mut s = Salad::load_dir(&dir, &dev).expect("bundle loads");
-    let req = GenerateRequest { prompt: "a person walks forward and waves".into(), frames: 40, steps: 4, guidance: 7.5, seed: 7 };
+    let req = GenerateRequest {
+        prompt: "a person walks forward and waves".into(),
+        frames: 40,
+        steps: 4,
+        guidance: 7.5,
+        seed: 7,
+    };
     let m = s.generate(&req, &mut |_: usize, _: usize| true).expect("generate");
     let er = EditRequest { source: req.clone(), edit: Edit::Mirror { mode: "upper".into() }, self_attn_fraction: 0.2 };
     let (src, ed) = s.edit(&er, &mut |_: usize, _: usize| true).expect("edit");
@@ -31,7 +37,9 @@ fn write_browser_reference() {
     let raw = s.generate(&req, &mut |_: usize, _: usize| true).expect("generate without the foot lock");
     s.foot_lock = true;
     // The served (f16) text encoder's full hidden states for the numpy fixture's sentences.
-    let fx: serde_json::Value = serde_json::from_slice(&std::fs::read(root.join("tests/fixtures/text/minilm_reference.json")).unwrap()).unwrap();
+    let fx: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(root.join("tests/fixtures/text/minilm_reference.json")).unwrap())
+            .unwrap();
     let text: Vec<serde_json::Value> = fx["sentences"]
         .as_array()
         .unwrap()

@@ -171,7 +171,8 @@ fn write_joint(out: &mut String, skel: &Skeleton, tree: &Tree, rest: &[Vec3], j:
     if tree.children[j].is_empty() {
         // A short end bone along the rest direction, for display.
         let e = scale(skel.raw_offsets[j], 5.0);
-        *out += &format!("{pad}  End Site\n{pad}  {{\n{pad}    OFFSET {:.5} {:.5} {:.5}\n{pad}  }}\n", e[0], e[1], e[2]);
+        *out +=
+            &format!("{pad}  End Site\n{pad}  {{\n{pad}    OFFSET {:.5} {:.5} {:.5}\n{pad}  }}\n", e[0], e[1], e[2]);
     }
     for &c in &tree.children[j] {
         write_joint(out, skel, tree, rest, c, level + 1);

@@ -12,10 +12,10 @@
 //! `NAME_w0`, `NAME_w1`, ...; a take, its windows and their mirrors always
 //! land in the same split.
 
-use super::captions::{captions_for, humanml3d_line, mirror_caption};
+use super::captions::{humanml3d_line, mirror_caption, CaptionParts};
 use super::convert::convert_clip;
 use super::npy;
-use super::sources::SourceClip;
+use super::sources::{ClipLabel, SourceClip};
 use crate::motion::features::{process_file, recover_from_ric, FEET_THRESHOLD};
 use crate::motion::kinematics::mirror;
 use crate::motion::normalize::Normalizer;
@@ -24,8 +24,16 @@ use crate::skeleton::HUMANML3D;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-/// Shortest clip kept, in feature frames (HumanML3D's `min_motion_len`).
+/// Shortest clip written, in feature frames (HumanML3D's `min_motion_len`, 2 s):
+/// shorter takes are padded to it (see [`pad_short`]).
 pub const MIN_FRAMES: usize = 40;
+/// Shortest take kept at all, in feature frames (0.5 s): HDM05's single hops last 0.8 s.
+pub const MIN_TAKE_FRAMES: usize = 8;
+/// A take whose feet stay this far (metres) above its lowest point for longer than
+/// [`MAX_AIRBORNE_S`] is on something the data does not show (CMU's playground
+/// takes climb, hang and sit on equipment).
+pub const AIRBORNE_HEIGHT: f64 = 0.25;
+pub const MAX_AIRBORNE_S: f64 = 1.0;
 /// Longest clip, in feature frames (HumanML3D's `max_motion_length`).
 pub const MAX_FRAMES: usize = 196;
 
@@ -57,6 +65,10 @@ pub struct BuiltClip {
     pub content: String,
     pub features: Features,
     pub captions: Vec<String>,
+    /// The data source (`bandai-namco`, `cmu`, `hdm05`).
+    pub source: &'static str,
+    /// Frames of held first/last pose added to reach [`MIN_FRAMES`].
+    pub padded: usize,
 }
 
 #[derive(Debug, Default)]
@@ -66,6 +78,9 @@ pub struct Summary {
     pub per_split: BTreeMap<&'static str, usize>,
     pub captions_per_label: BTreeMap<String, usize>,
     pub clips_per_label: BTreeMap<String, usize>,
+    pub clips_per_source: BTreeMap<&'static str, usize>,
+    /// Clips padded to [`MIN_FRAMES`] with their own first and last pose.
+    pub padded: usize,
     pub errors: Vec<String>,
 }
 
@@ -79,6 +94,12 @@ impl std::fmt::Display for Summary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(f, "clips: {} (with mirrors), frames: {}, hours: {:.2}", self.clips, self.frames, self.hours())?;
         writeln!(f, "split: {:?}", self.per_split)?;
+        writeln!(f, "per source: {:?}", self.clips_per_source)?;
+        writeln!(
+            f,
+            "{} clips shorter than {MIN_FRAMES} frames padded with their own first and last pose",
+            self.padded
+        )?;
         writeln!(f, "{:32} {:>6} {:>9}", "label", "clips", "captions")?;
         for (label, n) in &self.clips_per_label {
             writeln!(f, "{label:32} {n:>6} {:>9}", self.captions_per_label.get(label).unwrap_or(&0))?;
@@ -116,7 +137,13 @@ pub fn assign_splits(takes: &BTreeMap<String, String>) -> BTreeMap<String, Split
             _ => (((n as f64 * 0.15).round() as usize).max(1), ((n as f64 * 0.10).round() as usize).max(1)),
         };
         for (i, t) in v.into_iter().enumerate() {
-            let s = if i < test { Split::Test } else if i < test + val { Split::Val } else { Split::Train };
+            let s = if i < test {
+                Split::Test
+            } else if i < test + val {
+                Split::Val
+            } else {
+                Split::Train
+            };
             out.insert(t.to_string(), s);
         }
     }
@@ -131,28 +158,87 @@ fn windows(joints: &[Pose]) -> Vec<&[Pose]> {
     (0..n).map(|k| &joints[k * len..k * len + len + 1]).collect()
 }
 
-/// Convert one take into named clips (windows and mirrors) with captions.
-pub fn build_take(clip: &SourceClip) -> Result<Vec<BuiltClip>, String> {
-    let joints = convert_clip(clip)?;
-    if joints.len() < MIN_FRAMES + 1 {
-        return Err(format!("{}: {} frames at 20 fps, shorter than the minimum {}", clip.path.display(), joints.len(), MIN_FRAMES + 1));
+/// Hold the first and last pose (half the missing frames each) so a take of at least
+/// [`MIN_TAKE_FRAMES`] reaches [`MIN_FRAMES`]: the VAE downsamples time by 4 and the
+/// denoiser's length buckets start at 2 s, and a held pose is a real pose of the
+/// performer (HumanML3D's clips, too, often start and end standing still).
+pub fn pad_short(joints: &[Pose]) -> (Vec<Pose>, usize) {
+    let missing = (MIN_FRAMES + 1).saturating_sub(joints.len());
+    if missing == 0 || joints.is_empty() {
+        return (joints.to_vec(), 0);
     }
+    let before = missing / 2;
+    let mut out = vec![joints[0].clone(); before];
+    out.extend_from_slice(joints);
+    out.extend(std::iter::repeat_n(joints[joints.len() - 1].clone(), missing - before));
+    (out, missing)
+}
+
+/// The longest run of frames (seconds at 20 fps) in which every foot joint is more
+/// than [`AIRBORNE_HEIGHT`] above the take's lowest point.
+pub fn longest_airborne(joints: &[Pose]) -> f64 {
+    let floor = joints.iter().flatten().map(|p| p[1]).fold(f64::INFINITY, f64::min);
+    let (mut run, mut best) = (0usize, 0usize);
+    for p in joints {
+        let foot = [7, 8, 10, 11].iter().map(|&j| p[j][1]).fold(f64::INFINITY, f64::min);
+        run = if foot - floor > AIRBORNE_HEIGHT { run + 1 } else { 0 };
+        best = best.max(run);
+    }
+    best as f64 / super::convert::FPS
+}
+
+/// The content label of a left-right mirrored copy: a mirrored wave-left-hand is a
+/// wave-right-hand; HDM05's camel-case classes say their mirror in the caption parts.
+fn mirrored_content(label: &ClipLabel, parts: &CaptionParts) -> String {
+    match label {
+        ClipLabel::Hdm05 { class } => format!("hdm05:{}", parts.mirrored_hdm05_class(class)),
+        other => mirror_caption(&other.content()),
+    }
+}
+
+/// Convert one take into named clips (windows and mirrors) with captions.
+pub fn build_take(clip: &SourceClip, parts: &CaptionParts) -> Result<Vec<BuiltClip>, String> {
+    let joints = convert_clip(clip)?;
+    if joints.len() < MIN_TAKE_FRAMES + 1 {
+        return Err(format!(
+            "{}: {} frames at 20 fps, shorter than the minimum {}",
+            clip.path.display(),
+            joints.len(),
+            MIN_TAKE_FRAMES + 1
+        ));
+    }
+    let air = longest_airborne(&joints);
+    if air > MAX_AIRBORNE_S {
+        return Err(format!(
+            "{}: feet more than {AIRBORNE_HEIGHT} m above the floor for {air:.1} s (climbing or sitting on something the data does not show)",
+            clip.path.display()
+        ));
+    }
+    let (joints, padded) = pad_short(&joints);
     let ws = windows(&joints);
     let base = clip.take.replace("dataset-1_", "bn1_").replace("dataset-2_", "bn2_");
-    let captions = captions_for(&clip.label.as_caption_label(), stable_hash(&clip.take))?;
+    let captions = parts
+        .captions_for(&clip.label.as_caption_label(), stable_hash(&clip.take))
+        .map_err(|e| format!("{}: {e}", clip.path.display()))?;
     let mut out = Vec::new();
     for (k, w) in ws.iter().enumerate() {
         let name = if ws.len() > 1 { format!("{base}_w{k}") } else { base.clone() };
         for mirrored in [false, true] {
             let pos = if mirrored { mirror(&HUMANML3D, w) } else { w.to_vec() };
-            let (features, _) = process_file(&HUMANML3D, &pos, FEET_THRESHOLD).map_err(|e| format!("{}: {e}", clip.path.display()))?;
+            let (features, _) =
+                process_file(&HUMANML3D, &pos, FEET_THRESHOLD).map_err(|e| format!("{}: {e}", clip.path.display()))?;
             out.push(BuiltClip {
                 name: if mirrored { format!("M{name}") } else { name.clone() },
                 take: clip.take.clone(),
-                // A mirrored wave-left-hand is a wave-right-hand.
-                content: if mirrored { mirror_caption(&clip.label.content()) } else { clip.label.content() },
+                content: if mirrored { mirrored_content(&clip.label, parts) } else { clip.label.content() },
                 features,
-                captions: if mirrored { captions.iter().map(|c| mirror_caption(c)).collect() } else { captions.clone() },
+                captions: if mirrored {
+                    captions.iter().map(|c| mirror_caption(c)).collect()
+                } else {
+                    captions.clone()
+                },
+                source: clip.label.source(),
+                padded,
             });
         }
     }
@@ -168,9 +254,14 @@ fn write_clip(out: &Path, c: &BuiltClip) -> Result<(), String> {
     std::fs::write(out.join("texts").join(format!("{}.txt", c.name)), text).map_err(|e| format!("{}: {e}", c.name))
 }
 
-/// Build the dataset folder from the given source clips. Clips that fail are
+/// Build the dataset folder from the given source clips, captioned from `parts`. Clips that fail are
 /// reported in the summary; the others are written.
-pub fn build(clips: &[SourceClip], out: &Path, mut progress: impl FnMut(usize, usize, &str)) -> Result<Summary, String> {
+pub fn build(
+    clips: &[SourceClip],
+    out: &Path,
+    parts: &CaptionParts,
+    mut progress: impl FnMut(usize, usize, &str),
+) -> Result<Summary, String> {
     for d in ["new_joints", "new_joint_vecs", "texts"] {
         std::fs::create_dir_all(out.join(d)).map_err(|e| format!("{}: {e}", out.join(d).display()))?;
     }
@@ -178,7 +269,7 @@ pub fn build(clips: &[SourceClip], out: &Path, mut progress: impl FnMut(usize, u
     let mut built = Vec::new();
     for (i, clip) in clips.iter().enumerate() {
         progress(i, clips.len(), &clip.take);
-        match build_take(clip) {
+        match build_take(clip, parts) {
             Ok(v) => built.extend(v),
             Err(e) => summary.errors.push(e),
         }
@@ -198,6 +289,8 @@ pub fn build(clips: &[SourceClip], out: &Path, mut progress: impl FnMut(usize, u
         summary.clips += 1;
         summary.frames += c.features.frames();
         *summary.clips_per_label.entry(c.content.clone()).or_default() += 1;
+        *summary.clips_per_source.entry(c.source).or_default() += 1;
+        summary.padded += (c.padded > 0) as usize;
         *summary.captions_per_label.entry(c.content.clone()).or_default() += c.captions.len();
     }
     for (file, names) in &lists {
@@ -244,5 +337,32 @@ mod tests {
         assert_eq!(w.len(), 3);
         assert!(w.iter().all(|w| w.len() - 1 <= MAX_FRAMES && w.len() - 1 >= MIN_FRAMES));
         assert_eq!(windows(&clip[..100]).len(), 1);
+    }
+
+    #[test]
+    fn short_takes_are_padded_with_their_own_poses() {
+        let take: Vec<Pose> = (0..17).map(|t| vec![[t as f64, 1.0, 0.0]; 22]).collect();
+        let (p, n) = pad_short(&take);
+        assert_eq!((p.len(), n), (MIN_FRAMES + 1, MIN_FRAMES + 1 - 17));
+        assert_eq!(p[0], take[0]);
+        assert_eq!(p[n / 2], take[0]);
+        assert_eq!(p[n / 2 + 16], take[16]);
+        assert_eq!(p[MIN_FRAMES], take[16]);
+        let long: Vec<Pose> = (0..60).map(|_| vec![[0.0; 3]; 22]).collect();
+        assert_eq!(pad_short(&long), (long.clone(), 0));
+    }
+
+    #[test]
+    fn airborne_runs() {
+        // Standing, then 30 frames (1.5 s) with the feet 0.5 m up, then 5 frames (a jump).
+        let pose = |h: f64| -> Pose {
+            (0..22).map(|j| [0.0, h + if [7, 8, 10, 11].contains(&j) { 0.0 } else { 1.0 }, 0.0]).collect()
+        };
+        let mut t: Vec<Pose> = (0..20).map(|_| pose(0.0)).collect();
+        t.extend((0..30).map(|_| pose(0.5)));
+        t.extend((0..10).map(|_| pose(0.0)));
+        t.extend((0..5).map(|_| pose(0.4)));
+        assert!((longest_airborne(&t) - 1.5).abs() < 1e-9);
+        assert!((longest_airborne(&t[50..]) - 0.25).abs() < 1e-9);
     }
 }

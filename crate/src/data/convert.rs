@@ -10,7 +10,15 @@ pub const FPS: f64 = 20.0;
 
 /// Read, map onto the 22 joints (metres), trim, and resample to 20 fps.
 pub fn convert_clip(clip: &SourceClip) -> Result<Vec<Pose>, String> {
-    let m = crate::bvh::read_file(&clip.path)?;
+    let m = match &clip.asf {
+        None => crate::bvh::read_file(&clip.path)?,
+        Some(asf) => super::amc::read_files(
+            asf,
+            &clip.path,
+            clip.fps.ok_or(format!("{}: an AMC motion needs its frame rate", clip.path.display()))?,
+        )
+        .map_err(|e| e.to_string())?,
+    };
     let rig = detect_rig(&m).map_err(|e| format!("{}: {e}", clip.path.display()))?;
     let fps = clip.fps.unwrap_or(1.0 / m.frame_time);
     let mut joints = rig.map(&m)?;
@@ -48,14 +56,21 @@ mod tests {
     #[test]
     fn a_rest_pose_before_the_motion_is_dropped_and_motion_is_kept() {
         // A walk: the root moves 2 cm a frame, the feet swing 3 cm.
-        let walk: Vec<Pose> = (0..20).map(|t| (0..22).map(|j| [0.02 * t as f64, j as f64 * 0.1, if j % 2 == 0 { 0.03 * (t % 4) as f64 } else { 0.0 }]).collect()).collect();
+        let walk: Vec<Pose> = (0..20)
+            .map(|t| {
+                (0..22)
+                    .map(|j| [0.02 * t as f64, j as f64 * 0.1, if j % 2 == 0 { 0.03 * (t % 4) as f64 } else { 0.0 }])
+                    .collect()
+            })
+            .collect();
         assert_eq!(leading_rest_frames(&walk), 0);
         // The same take behind a rest pose turned 180° about y.
         let mut take = vec![walk[0].iter().map(|p| [-p[0], p[1], -p[2] + 0.3]).collect::<Pose>()];
         take.extend(walk.iter().cloned());
         assert_eq!(leading_rest_frames(&take), 1);
         // A fast start (a dash, 12 cm a frame from the first frame on) is motion.
-        let dash: Vec<Pose> = (0..20).map(|t| (0..22).map(|j| [0.12 * t as f64, j as f64 * 0.1, 0.0]).collect()).collect();
+        let dash: Vec<Pose> =
+            (0..20).map(|t| (0..22).map(|j| [0.12 * t as f64, j as f64 * 0.1, 0.0]).collect()).collect();
         assert_eq!(leading_rest_frames(&dash), 0);
         assert_eq!(leading_rest_frames(&take[..2]), 0, "too short to judge");
     }

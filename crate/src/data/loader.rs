@@ -27,7 +27,11 @@ pub struct Dataset {
 
 /// Frame rate of the folder's features (HumanML3D 20, KIT-ML 12.5).
 pub fn fps_of(dim: usize) -> f64 {
-    if dim == 251 { 12.5 } else { 20.0 }
+    if dim == 251 {
+        12.5
+    } else {
+        20.0
+    }
 }
 
 fn read_names(path: &Path) -> Result<Vec<String>, String> {
@@ -45,12 +49,14 @@ pub fn load_normalizer(root: &Path) -> Result<Normalizer, String> {
 /// by clip name. Span clips (`NAME#start#end`) take their motion's label.
 pub fn load_labels(root: &Path) -> Result<std::collections::HashMap<String, String>, String> {
     let path = root.join(super::builder::LABELS_FILE);
-    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e} (rebuild the dataset: salad build-dataset)", path.display()))?;
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| format!("{}: {e} (rebuild the dataset: salad build-dataset)", path.display()))?;
     text.lines()
         .filter(|l| !l.trim().is_empty())
         .enumerate()
         .map(|(i, l)| {
-            let (name, label) = l.split_once('\t').ok_or(format!("{}: line {} is not NAME<TAB>LABEL", path.display(), i + 1))?;
+            let (name, label) =
+                l.split_once('\t').ok_or(format!("{}: line {} is not NAME<TAB>LABEL", path.display(), i + 1))?;
             Ok((name.to_string(), label.trim().to_string()))
         })
         .collect()

@@ -1,6 +1,7 @@
 //! Datasets: `.npy` files, the HumanML3D folder format, the converters from
 //! the shared motion capture, captions, and the dataset builder.
 
+pub mod amc;
 pub mod builder;
 pub mod captions;
 pub mod convert;

@@ -58,9 +58,7 @@ pub fn to_bytes(shape: &[usize], data: &[f32]) -> Vec<u8> {
 
 pub fn write(path: &Path, shape: &[usize], data: &[f32]) -> Result<(), String> {
     let bytes = to_bytes(shape, data);
-    std::fs::File::create(path)
-        .and_then(|mut f| f.write_all(&bytes))
-        .map_err(|e| format!("{}: {e}", path.display()))
+    std::fs::File::create(path).and_then(|mut f| f.write_all(&bytes)).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 #[cfg(test)]

@@ -32,13 +32,23 @@ impl Rig {
         let idx: Vec<Vec<(usize, f64)>> = self
             .joints
             .iter()
-            .map(|src| src.iter().map(|(n, w)| m.node(n).map(|i| (i, *w)).ok_or(format!("rig {}: no joint {n}", self.name))).collect())
+            .map(|src| {
+                src.iter()
+                    .map(|(n, w)| m.node(n).map(|i| (i, *w)).ok_or(format!("rig {}: no joint {n}", self.name)))
+                    .collect()
+            })
             .collect::<Result<_, _>>()?;
         let skip = (self.trim_start / m.frame_time).round() as usize;
         Ok(m.positions
             .iter()
             .skip(skip)
-            .map(|p| idx.iter().map(|src| src.iter().fold([0.0; 3], |acc, &(i, w)| add(acc, scale(p[i], w * self.metres_per_unit)))).collect())
+            .map(|p| {
+                idx.iter()
+                    .map(|src| {
+                        src.iter().fold([0.0; 3], |acc, &(i, w)| add(acc, scale(p[i], w * self.metres_per_unit)))
+                    })
+                    .collect()
+            })
             .collect())
     }
 }
@@ -115,14 +125,14 @@ pub const CMU_MB: Rig = Rig {
 /// collar joints are placed halfway along them; the neck base halfway up
 /// the neck; spine2 halfway between upper back and thorax.
 macro_rules! asf_rig {
-    ($name:expr, $hip:expr, $lfemur:expr, $rfemur:expr, $upperback:expr, $ltibia:expr, $rtibia:expr, $thorax:expr,
+    ($name:expr, $unit:expr, $hip:expr, $lfemur:expr, $rfemur:expr, $upperback:expr, $ltibia:expr, $rtibia:expr, $thorax:expr,
      $lfoot:expr, $rfoot:expr, $ltoes:expr, $rtoes:expr, $lowerneck:expr, $upperneck:expr, $head:expr,
      $lhumerus:expr, $rhumerus:expr, $lradius:expr, $rradius:expr, $lwrist:expr, $rwrist:expr) => {
         Rig {
             name: $name,
-            metres_per_unit: 0.056444,
+            metres_per_unit: $unit,
             trim_start: 0.0,
-            joints: [
+                    joints: [
                 &[($hip, 1.0)],
                 &[($lfemur, 1.0)],
                 &[($rfemur, 1.0)],
@@ -151,24 +161,129 @@ macro_rules! asf_rig {
 }
 
 pub const CMU_ASF: Rig = asf_rig!(
-    "cmu-asf", "hip", "lfemur", "rfemur", "upperback", "ltibia", "rtibia", "thorax", "lfoot", "rfoot", "ltoes",
-    "rtoes", "lowerneck", "upperneck", "head", "lhumerus", "rhumerus", "lradius", "rradius", "lwrist", "rwrist"
+    "cmu-asf",
+    0.056444,
+    "hip",
+    "lfemur",
+    "rfemur",
+    "upperback",
+    "ltibia",
+    "rtibia",
+    "thorax",
+    "lfoot",
+    "rfoot",
+    "ltoes",
+    "rtoes",
+    "lowerneck",
+    "upperneck",
+    "head",
+    "lhumerus",
+    "rhumerus",
+    "lradius",
+    "rradius",
+    "lwrist",
+    "rwrist"
 );
 
 /// The same ASF skeleton with the joint names of later CMU conversions.
 pub const CMU_ASF_NAMED: Rig = asf_rig!(
-    "cmu-asf-named", "Hips", "LeftUpLeg", "RightUpLeg", "Spine", "LeftLeg", "RightLeg", "Spine1", "LeftFoot",
-    "RightFoot", "LeftToeBase", "RightToeBase", "Neck", "Neck1", "Head", "LeftArm", "RightArm", "LeftForeArm",
-    "RightForeArm", "LeftHand", "RightHand"
+    "cmu-asf-named",
+    0.056444,
+    "Hips",
+    "LeftUpLeg",
+    "RightUpLeg",
+    "Spine",
+    "LeftLeg",
+    "RightLeg",
+    "Spine1",
+    "LeftFoot",
+    "RightFoot",
+    "LeftToeBase",
+    "RightToeBase",
+    "Neck",
+    "Neck1",
+    "Head",
+    "LeftArm",
+    "RightArm",
+    "LeftForeArm",
+    "RightForeArm",
+    "LeftHand",
+    "RightHand"
 );
 
-pub const RIGS: [&Rig; 4] = [&BANDAI, &CMU_MB, &CMU_ASF, &CMU_ASF_NAMED];
+/// The same skeleton read from ASF/AMC ([`super::amc`], already in metres; the root is `root`).
+pub const VICON_AMC: Rig = asf_rig!(
+    "vicon-asf-amc",
+    1.0,
+    "root",
+    "lfemur",
+    "rfemur",
+    "upperback",
+    "ltibia",
+    "rtibia",
+    "thorax",
+    "lfoot",
+    "rfoot",
+    "ltoes",
+    "rtoes",
+    "lowerneck",
+    "upperneck",
+    "head",
+    "lhumerus",
+    "rhumerus",
+    "lradius",
+    "rradius",
+    "lwrist",
+    "rwrist"
+);
+
+/// Reallusion's Character Creator rig (`CC_Base_*`, centimetres) of the iClone
+/// re-exports of CMU takes: the body joints by name; fingers, twist, share,
+/// face and breast bones are ignored. The takes are said to begin with a T-pose
+/// frame, but forward kinematics shows none (the first frame is as close to the
+/// second as any later pair; `tests/retarget.rs`), so no frame is dropped.
+pub const CC_BASE: Rig = Rig {
+    name: "cc-base",
+    metres_per_unit: 0.01,
+    trim_start: 0.0,
+    joints: [
+        &[("CC_Base_Hip", 1.0)],
+        &[("CC_Base_L_Thigh", 1.0)],
+        &[("CC_Base_R_Thigh", 1.0)],
+        &[("CC_Base_Waist", 1.0)],
+        &[("CC_Base_L_Calf", 1.0)],
+        &[("CC_Base_R_Calf", 1.0)],
+        &[("CC_Base_Spine01", 1.0)],
+        &[("CC_Base_L_Foot", 1.0)],
+        &[("CC_Base_R_Foot", 1.0)],
+        &[("CC_Base_Spine02", 1.0)],
+        &[("CC_Base_L_ToeBase", 1.0)],
+        &[("CC_Base_R_ToeBase", 1.0)],
+        &[("CC_Base_NeckTwist01", 1.0)],
+        &[("CC_Base_L_Clavicle", 1.0)],
+        &[("CC_Base_R_Clavicle", 1.0)],
+        &[("CC_Base_Head", 1.0)],
+        &[("CC_Base_L_Upperarm", 1.0)],
+        &[("CC_Base_R_Upperarm", 1.0)],
+        &[("CC_Base_L_Forearm", 1.0)],
+        &[("CC_Base_R_Forearm", 1.0)],
+        &[("CC_Base_L_Hand", 1.0)],
+        &[("CC_Base_R_Hand", 1.0)],
+    ],
+};
+
+pub const RIGS: [&Rig; 6] = [&BANDAI, &CMU_MB, &CMU_ASF, &CMU_ASF_NAMED, &VICON_AMC, &CC_BASE];
 
 /// The rig a BVH file uses, recognised by its joint names.
 pub fn detect_rig(m: &BvhMotion) -> Result<&'static Rig, String> {
     RIGS.iter().copied().find(|r| r.matches(m)).ok_or_else(|| {
         let names: Vec<&str> = m.names.iter().take(8).map(String::as_str).collect();
-        format!("unknown skeleton ({} nodes: {}, ...); known rigs: bandai-namco, cmu-motionbuilder, cmu-asf", m.names.len(), names.join(", "))
+        format!(
+            "unknown skeleton ({} nodes: {}, ...); known rigs: {}",
+            m.names.len(),
+            names.join(", "),
+            RIGS.map(|r| r.name).join(", ")
+        )
     })
 }
 

@@ -6,8 +6,18 @@ use std::path::{Path, PathBuf};
 /// Labels of a clip, owned (see `captions::Label` for the borrowed view).
 #[derive(Debug, Clone, PartialEq)]
 pub enum ClipLabel {
-    Bandai { content: String, style: String },
-    Cmu { description: String, sentences: Vec<String> },
+    Bandai {
+        content: String,
+        style: String,
+    },
+    Cmu {
+        description: String,
+        sentences: Vec<String>,
+    },
+    /// An HDM05 motion class (`squat1Reps`, `lieDownFloor`, ...).
+    Hdm05 {
+        class: String,
+    },
 }
 
 impl ClipLabel {
@@ -15,13 +25,26 @@ impl ClipLabel {
     pub fn content(&self) -> String {
         match self {
             ClipLabel::Bandai { content, .. } => content.clone(),
-            ClipLabel::Cmu { description, .. } => format!("cmu:{description}"),
+            // "dance - pirouette, turn" and "dance - jete" share the label "cmu:dance".
+            ClipLabel::Cmu { description, .. } => {
+                format!("cmu:{}", description.split(" - ").next().unwrap_or(description).trim())
+            }
+            ClipLabel::Hdm05 { class } => format!("hdm05:{class}"),
+        }
+    }
+    /// The data source, for summaries.
+    pub fn source(&self) -> &'static str {
+        match self {
+            ClipLabel::Bandai { .. } => "bandai-namco",
+            ClipLabel::Cmu { .. } => "cmu",
+            ClipLabel::Hdm05 { .. } => "hdm05",
         }
     }
     pub fn as_caption_label(&self) -> super::captions::Label<'_> {
         match self {
             ClipLabel::Bandai { content, style } => super::captions::Label::Bandai { content, style },
             ClipLabel::Cmu { description, sentences } => super::captions::Label::Cmu { description, sentences },
+            ClipLabel::Hdm05 { class } => super::captions::Label::Hdm05 { class },
         }
     }
 }
@@ -30,7 +53,10 @@ impl ClipLabel {
 pub struct SourceClip {
     /// Take identifier, unique over all sources (also the split group).
     pub take: String,
+    /// The motion file: BVH, or AMC when `asf` names its skeleton.
     pub path: PathBuf,
+    /// The ASF skeleton of an AMC motion.
+    pub asf: Option<PathBuf>,
     /// Capture frame rate; `None` trusts the file header.
     pub fps: Option<f64>,
     pub label: ClipLabel,
@@ -83,37 +109,100 @@ pub fn bandai_clips(dir: &Path) -> Result<Vec<SourceClip>, String> {
             )
             .map_err(|e| format!("{}: {e}", json_path.display()))?;
             let idx = |k: &str, n: usize| -> Result<usize, String> {
-                json[k].as_u64().map(|v| v as usize).filter(|&v| v < n).ok_or(format!("{}: bad \"{k}\" index", json_path.display()))
+                json[k]
+                    .as_u64()
+                    .map(|v| v as usize)
+                    .filter(|&v| v < n)
+                    .ok_or(format!("{}: bad \"{k}\" index", json_path.display()))
             };
             let mut content = contents[idx("content", contents.len())?].clone();
             if BANDAI_TURN_SWAPPED.contains(&name.as_str()) {
-                content = if content.ends_with("left") { content.replace("left", "right") } else { content.replace("right", "left") };
+                content = if content.ends_with("left") {
+                    content.replace("left", "right")
+                } else {
+                    content.replace("right", "left")
+                };
             }
             let style = styles[idx("style", styles.len())?].clone();
             let trim_end = if BANDAI_TURN_BACK_AT_END.contains(&name.as_str()) { 1.0 } else { 0.0 };
-            Ok(SourceClip { take: name.clone(), path: data.join(format!("{name}.bvh.gz")), fps: None, label: ClipLabel::Bandai { content, style }, trim_end })
+            Ok(SourceClip {
+                take: name.clone(),
+                path: data.join(format!("{name}.bvh.gz")),
+                asf: None,
+                fps: None,
+                label: ClipLabel::Bandai { content, style },
+                trim_end,
+            })
         })
         .collect()
 }
 
-/// The CMU takes listed in `takes.tsv` (broken ones left out), with their true frame rates.
-pub fn cmu_clips(dir: &Path) -> Result<Vec<SourceClip>, String> {
+/// Rows of a tab-separated file after its header, split into columns, with 1-based line numbers;
+/// rows with fewer than `min` columns are an error naming the file and line.
+fn tsv_rows(tsv: &Path, min: usize) -> Result<Vec<(usize, Vec<String>)>, String> {
+    let text = std::fs::read_to_string(tsv).map_err(|e| format!("{}: {e}", tsv.display()))?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let cols: Vec<String> = line.trim_end_matches('\r').split('\t').map(str::to_string).collect();
+        if cols.len() < min {
+            return Err(format!(
+                "{}: line {} has {} columns, expected at least {min}",
+                tsv.display(),
+                i + 1,
+                cols.len()
+            ));
+        }
+        out.push((i + 1, cols));
+    }
+    Ok(out)
+}
+
+fn parse_fps(tsv: &Path, line: usize, s: &str) -> Result<f64, String> {
+    s.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|v| *v > 0.0 && v.is_finite())
+        .ok_or(format!("{}: line {line}: bad frame rate {s:?}", tsv.display()))
+}
+
+/// How the takes of one CMU folder are stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CmuFormat {
+    /// `<dir>/bvh/SS_TT.bvh.gz` (the first folder's layout).
+    BvhSubfolder,
+    /// `<dir>/SS_TT.bvh.gz`.
+    Bvh,
+    /// `<dir>/SS_TT.amc.gz` with the subject's skeleton `<dir>/SS.asf`.
+    Amc,
+}
+
+/// The CMU takes listed in a folder's `takes.tsv` (broken ones left out), with their true frame rates.
+pub fn cmu_clips_in(dir: &Path, format: CmuFormat) -> Result<Vec<SourceClip>, String> {
     let tsv = dir.join("takes.tsv");
     let mut out = Vec::new();
-    for (i, line) in read_lines(&tsv)?.iter().enumerate().skip(1) {
-        let cols: Vec<&str> = line.split('\t').collect();
-        if cols.len() < 3 {
-            return Err(format!("{}: line {} has {} columns, expected 3 or 4", tsv.display(), i + 1, cols.len()));
-        }
-        let take = cols[0].to_string();
+    for (line, cols) in tsv_rows(&tsv, 3)? {
+        let take = cols[0].trim().to_string();
         if CMU_BROKEN.contains(&take.as_str()) {
             continue;
         }
-        let fps: f64 = cols[1].parse().map_err(|_| format!("{}: line {}: bad frame rate {:?}", tsv.display(), i + 1, cols[1]))?;
-        let sentences = cols.get(3).map(|s| s.split(" | ").map(|t| t.trim().to_string()).filter(|t| !t.is_empty()).collect()).unwrap_or_default();
+        let fps = parse_fps(&tsv, line, &cols[1])?;
+        let sentences = cols
+            .get(3)
+            .map(|s| s.split(" | ").map(|t| t.trim().to_string()).filter(|t| !t.is_empty()).collect())
+            .unwrap_or_default();
+        let subject = take.split('_').next().unwrap_or("").to_string();
+        let (path, asf) = match format {
+            CmuFormat::BvhSubfolder => (dir.join("bvh").join(format!("{take}.bvh.gz")), None),
+            CmuFormat::Bvh => (dir.join(format!("{take}.bvh.gz")), None),
+            CmuFormat::Amc => (dir.join(format!("{take}.amc.gz")), Some(dir.join(format!("{subject}.asf")))),
+        };
         out.push(SourceClip {
             take: format!("cmu_{take}"),
-            path: dir.join("bvh").join(format!("{take}.bvh.gz")),
+            path,
+            asf,
             fps: Some(fps),
             label: ClipLabel::Cmu { description: cols[2].trim().to_string(), sentences },
             trim_end: 0.0,
@@ -122,10 +211,38 @@ pub fn cmu_clips(dir: &Path) -> Result<Vec<SourceClip>, String> {
     Ok(out)
 }
 
-/// All clips of the shared data folder: both Bandai Namco datasets and the CMU takes.
+/// The CMU BVH takes of `<dir>/takes.tsv` and `<dir>/bvh/`.
+pub fn cmu_clips(dir: &Path) -> Result<Vec<SourceClip>, String> {
+    cmu_clips_in(dir, CmuFormat::BvhSubfolder)
+}
+
+/// The HDM05 clips of `clips.tsv` (clip, actor, class, frame rate), each with its actor's skeleton.
+pub fn hdm05_clips(dir: &Path) -> Result<Vec<SourceClip>, String> {
+    let tsv = dir.join("clips.tsv");
+    tsv_rows(&tsv, 4)?
+        .into_iter()
+        .map(|(line, cols)| {
+            let (clip, actor, class) = (cols[0].trim(), cols[1].trim(), cols[2].trim());
+            Ok(SourceClip {
+                take: clip.to_string(),
+                path: dir.join(format!("{clip}.amc.gz")),
+                asf: Some(dir.join(format!("HDM_{actor}.asf"))),
+                fps: Some(parse_fps(&tsv, line, &cols[3])?),
+                label: ClipLabel::Hdm05 { class: class.to_string() },
+                trim_end: 0.0,
+            })
+        })
+        .collect()
+}
+
+/// All clips of the shared data folder: both Bandai Namco datasets, the CMU takes
+/// in its three folders (BVH, ASF/AMC, the iClone rig) and the HDM05 clips.
 pub fn all_clips(shared_data: &Path) -> Result<Vec<SourceClip>, String> {
     let mut clips = bandai_clips(&shared_data.join("bandai-namco/dataset-1"))?;
     clips.extend(bandai_clips(&shared_data.join("bandai-namco/dataset-2"))?);
     clips.extend(cmu_clips(&shared_data.join("cmu"))?);
+    clips.extend(cmu_clips_in(&shared_data.join("cmu/amc"), CmuFormat::Amc)?);
+    clips.extend(cmu_clips_in(&shared_data.join("cmu/iclone-bvh"), CmuFormat::Bvh)?);
+    clips.extend(hdm05_clips(&shared_data.join("hdm05"))?);
     Ok(clips)
 }

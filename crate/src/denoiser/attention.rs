@@ -2,9 +2,9 @@
 //! attention controller (the editing logic, kept outside) reads and replaces
 //! the attention maps — Prompt-to-Prompt's design.
 
+use crate::nn::attention_softmax;
 use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig};
-use crate::nn::attention_softmax;
 use burn::tensor::{Device, Tensor};
 
 /// Which attention of the skeleto-temporal layer a map comes from.

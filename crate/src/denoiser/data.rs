@@ -27,7 +27,13 @@ impl LatentClip {
     /// The largest |μ| + 3σ over the clip: how far out its posterior reaches
     /// (NaN if any value is).
     pub fn reach(&self) -> f32 {
-        self.mu.iter().zip(&self.logvar).map(|(m, lv)| m.abs() + 3.0 * (0.5 * lv).exp()).fold(0.0, |a, v| if v > a || v.is_nan() { v } else { a })
+        self.mu.iter().zip(&self.logvar).map(|(m, lv)| m.abs() + 3.0 * (0.5 * lv).exp()).fold(0.0, |a, v| {
+            if v > a || v.is_nan() {
+                v
+            } else {
+                a
+            }
+        })
     }
 }
 
@@ -40,7 +46,12 @@ pub fn far_from_prior(clips: &[LatentClip], limit: f32) -> Vec<usize> {
 }
 
 /// Encode every clip (cropped to a multiple of 4 frames, at most 196) with the VAE.
-pub fn encode_clips(vae: &Vae, clips: &[Clip], normalizer: &Normalizer, device: &Device) -> Result<Vec<LatentClip>, String> {
+pub fn encode_clips(
+    vae: &Vae,
+    clips: &[Clip],
+    normalizer: &Normalizer,
+    device: &Device,
+) -> Result<Vec<LatentClip>, String> {
     let dim = normalizer.dim();
     clips
         .iter()
@@ -50,7 +61,12 @@ pub fn encode_clips(vae: &Vae, clips: &[Clip], normalizer: &Normalizer, device: 
             let x = Tensor::<3>::from_data(TensorData::new(normalizer.normalize(&f).data, [1, n, dim]), device);
             let (mu, logvar) = vae.encode(x).map_err(|e| format!("{}: {e}", c.name))?;
             let v = |t: Tensor<4>| t.into_data().try_to_vec::<f32>().map_err(|e| format!("{e:?}"));
-            Ok(LatentClip { frames: n / 4, mu: v(mu)?, logvar: v(logvar)?, captions: c.captions.iter().map(|l| l.caption.clone()).collect() })
+            Ok(LatentClip {
+                frames: n / 4,
+                mu: v(mu)?,
+                logvar: v(logvar)?,
+                captions: c.captions.iter().map(|l| l.caption.clone()).collect(),
+            })
         })
         .collect()
 }
@@ -127,7 +143,15 @@ impl LengthBuckets {
 
 /// Sample a batch: clips from one length bucket, one random caption each
 /// (dropped to "" with probability `drop`), latents sampled from the posterior.
-pub fn sample_batch(clips: &[LatentClip], buckets: &LengthBuckets, b: usize, channels: usize, drop: f64, rng: &mut ChaCha8Rng, device: &Device) -> Batch {
+pub fn sample_batch(
+    clips: &[LatentClip],
+    buckets: &LengthBuckets,
+    b: usize,
+    channels: usize,
+    drop: f64,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+) -> Batch {
     let picks = buckets.pick(b, rng);
     let t = picks.iter().map(|&i| clips[i].frames).max().unwrap_or(1);
     let per = 7 * channels;
@@ -150,7 +174,11 @@ pub fn sample_batch(clips: &[LatentClip], buckets: &LengthBuckets, b: usize, cha
 }
 
 /// Text features and token counts of a batch's captions from the cache.
-pub fn text_batch(cache: &FeatureCache, captions: &[String], device: &Device) -> Result<(Tensor<3>, Vec<usize>), String> {
+pub fn text_batch(
+    cache: &FeatureCache,
+    captions: &[String],
+    device: &Device,
+) -> Result<(Tensor<3>, Vec<usize>), String> {
     let refs: Vec<&str> = captions.iter().map(String::as_str).collect();
     let (features, _) = cache.batch(&refs, device).map_err(|e| e.to_string())?;
     let lengths = refs.iter().map(|c| cache.ids(c).map(|i| i.len()).unwrap_or(0)).collect();
@@ -169,7 +197,12 @@ mod tests {
     use rand::SeedableRng;
 
     fn clip(frames: usize) -> LatentClip {
-        LatentClip { frames, mu: vec![0.0; frames * 7], logvar: vec![0.0; frames * 7], captions: vec![format!("{frames}")] }
+        LatentClip {
+            frames,
+            mu: vec![0.0; frames * 7],
+            logvar: vec![0.0; frames * 7],
+            captions: vec![format!("{frames}")],
+        }
     }
 
     #[test]
@@ -198,7 +231,8 @@ mod tests {
         let mut seen = vec![0usize; clips.len()];
         for _ in 0..2000 {
             let p = buckets.pick(4, &mut rng);
-            let (lo, hi) = (p.iter().map(|&i| clips[i].frames).min().unwrap(), p.iter().map(|&i| clips[i].frames).max().unwrap());
+            let (lo, hi) =
+                (p.iter().map(|&i| clips[i].frames).min().unwrap(), p.iter().map(|&i| clips[i].frames).max().unwrap());
             assert!(hi - lo < 10, "one bucket spans 10 lengths: {lo}..{hi}");
             p.iter().for_each(|&i| seen[i] += 1);
         }

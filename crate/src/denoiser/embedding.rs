@@ -28,7 +28,8 @@ impl TimestepEmbedding {
         let half = dim / 2;
         let mut out = Vec::with_capacity(t.len() * dim);
         for &t in t {
-            let args: Vec<f64> = (0..half).map(|i| t as f64 * (-(10000f64.ln()) * i as f64 / half as f64).exp()).collect();
+            let args: Vec<f64> =
+                (0..half).map(|i| t as f64 * (-(10000f64.ln()) * i as f64 / half as f64).exp()).collect();
             out.extend(args.iter().map(|a| a.cos() as f32));
             out.extend(args.iter().map(|a| a.sin() as f32));
             if dim % 2 == 1 {
@@ -40,7 +41,10 @@ impl TimestepEmbedding {
 
     /// [B] timesteps to [B, D].
     pub fn forward(&self, t: &[usize], device: &Device) -> Tensor<2> {
-        let f = Tensor::from_data(TensorData::new(Self::sinusoid(t, self.frequencies), [t.len(), self.frequencies]), device);
+        let f = Tensor::from_data(
+            TensorData::new(Self::sinusoid(t, self.frequencies), [t.len(), self.frequencies]),
+            device,
+        );
         self.linear2.forward(silu(self.linear1.forward(f)))
     }
 }

@@ -3,11 +3,11 @@
 //! each pre-LayerNorm, FiLM-modulated by the timestep, then added back.
 
 use super::attention::{AttentionController, AttnKind, AttnSite, MultiHeadAttention, MultiHeadAttentionConfig};
+use crate::nn::gelu;
 use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::silu;
 use burn::tensor::{Device, Tensor};
-use crate::nn::gelu;
 
 /// FiLM from the timestep embedding: SiLU, Linear(D → 2D), out·(1 + scale) + shift.
 #[derive(Module, Debug)]

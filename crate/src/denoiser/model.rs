@@ -153,7 +153,13 @@ impl Conditioning {
 
 impl Denoiser {
     /// v-prediction for latents `z` [B, T, 7, C] at diffusion timesteps `t` [B].
-    pub fn forward(&self, z: Tensor<4>, t: &[usize], cond: &Conditioning, ctrl: &mut dyn AttentionController) -> Tensor<4> {
+    pub fn forward(
+        &self,
+        z: Tensor<4>,
+        t: &[usize],
+        cond: &Conditioning,
+        ctrl: &mut dyn AttentionController,
+    ) -> Tensor<4> {
         #[cfg(not(target_arch = "wasm32"))]
         let (z, ctrl) = match self.forward_halves(z, t, cond, ctrl) {
             Ok(v) => return v,
@@ -195,7 +201,13 @@ impl Denoiser {
         Ok(Tensor::cat(vec![v0, v1], 0))
     }
 
-    fn forward_batch(&self, z: Tensor<4>, t: &[usize], cond: &Conditioning, ctrl: &mut dyn AttentionController) -> Tensor<4> {
+    fn forward_batch(
+        &self,
+        z: Tensor<4>,
+        t: &[usize],
+        cond: &Conditioning,
+        ctrl: &mut dyn AttentionController,
+    ) -> Tensor<4> {
         let device = z.device();
         let [b, frames, parts, _] = z.dims();
         let x = self.input2.forward(relu(self.input1.forward(z)));

@@ -58,7 +58,11 @@ fn padding_never_receives_attention() {
     let cfg = tiny();
     let m = cfg.init(&device).unwrap();
     let z = Tensor::<4>::random([1, 12, 7, 32], Distribution::Normal(0.0, 1.0), &device);
-    let c = Conditioning { text: Tensor::random([1, 10, 384], Distribution::Normal(0.0, 1.0), &device), text_lengths: vec![6], motion_lengths: vec![9] };
+    let c = Conditioning {
+        text: Tensor::random([1, 10, 384], Distribution::Normal(0.0, 1.0), &device),
+        text_lengths: vec![6],
+        motion_lengths: vec![9],
+    };
     let mut rec = Record(vec![]);
     m.forward(z, &[100], &c, &mut rec);
     assert_eq!(rec.0.len(), 9, "3 maps in each of 3 layers");
@@ -185,7 +189,8 @@ mod halves {
         };
         let t = [900; 4];
         let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-        for cross in [CrossEdit::Mirror { mode: MirrorMode::All }, CrossEdit::Reweight { tokens: vec![1], scale: 2.0 }] {
+        for cross in [CrossEdit::Mirror { mode: MirrorMode::All }, CrossEdit::Reweight { tokens: vec![1], scale: 2.0 }]
+        {
             let (apart, whole, heat) = pool.install(|| {
                 let mut ctrl = EditController::new(cross.clone(), 0.5, 10, frames);
                 let apart = m.forward(z.clone(), &t, &c, &mut ctrl);

@@ -71,7 +71,11 @@ impl DenoiserTrainConfig {
         if step < self.warmup_steps {
             return self.lr * (step + 1) as f64 / self.warmup_steps as f64;
         }
-        if step as f64 >= self.milestone * self.max_steps as f64 { self.lr * self.gamma } else { self.lr }
+        if step as f64 >= self.milestone * self.max_steps as f64 {
+            self.lr * self.gamma
+        } else {
+            self.lr
+        }
     }
 
     fn optimizer(&self) -> ModuleOptimizer {
@@ -89,7 +93,16 @@ struct State {
 }
 
 /// The v-prediction loss of one batch: mean squared error over valid frames.
-fn loss(model: &Denoiser, schedule: &NoiseSchedule, cache: &FeatureCache, clips: &[LatentClip], buckets: &LengthBuckets, cfg: &DenoiserTrainConfig, rng: &mut ChaCha8Rng, device: &Device) -> Result<Tensor<1>, String> {
+fn loss(
+    model: &Denoiser,
+    schedule: &NoiseSchedule,
+    cache: &FeatureCache,
+    clips: &[LatentClip],
+    buckets: &LengthBuckets,
+    cfg: &DenoiserTrainConfig,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+) -> Result<Tensor<1>, String> {
     let c = cfg.denoiser.latent_dim;
     let batch = sample_batch(clips, buckets, cfg.batch_size, c, cfg.cond_drop, rng, device);
     let [b, t, _, _] = batch.z.dims();
@@ -112,7 +125,8 @@ fn save(dir: &Path, model: &Denoiser, optim: &ModuleOptimizer, state: &State) ->
     let io = |e: std::io::Error| format!("{}: {e}", tmp.display());
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(&tmp).map_err(io)?;
-    std::fs::write(tmp.join("model.bpk"), &*model.clone().into_record().into_bytes().map_err(|e| e.to_string())?).map_err(io)?;
+    std::fs::write(tmp.join("model.bpk"), &*model.clone().into_record().into_bytes().map_err(|e| e.to_string())?)
+        .map_err(io)?;
     std::fs::write(tmp.join("optim.bpk"), &*optim.into_bytes().map_err(|e| e.to_string())?).map_err(io)?;
     std::fs::write(tmp.join("state.json"), serde_json::to_vec_pretty(state).unwrap()).map_err(io)?;
     let _ = std::fs::remove_dir_all(&cur);
@@ -120,15 +134,23 @@ fn save(dir: &Path, model: &Denoiser, optim: &ModuleOptimizer, state: &State) ->
     std::fs::write(dir.join("denoiser.bin"), model.valid().to_bytes(&state.denoiser)?).map_err(io)
 }
 
-fn load(dir: &Path, cfg: &DenoiserTrainConfig, device: &Device) -> Result<Option<(Denoiser, ModuleOptimizer, State)>, String> {
+fn load(
+    dir: &Path,
+    cfg: &DenoiserTrainConfig,
+    device: &Device,
+) -> Result<Option<(Denoiser, ModuleOptimizer, State)>, String> {
     let d = dir.join("checkpoint");
     if !d.join("state.json").exists() {
         return Ok(None);
     }
     let read = |n: &str| std::fs::read(d.join(n)).map_err(|e| format!("{}: {e}", d.join(n).display()));
-    let state: State = serde_json::from_slice(&read("state.json")?).map_err(|e| format!("corrupt checkpoint state: {e}"))?;
+    let state: State =
+        serde_json::from_slice(&read("state.json")?).map_err(|e| format!("corrupt checkpoint state: {e}"))?;
     if state.denoiser != cfg.denoiser {
-        return Err(format!("the checkpoint's denoiser config {:?} differs from the requested {:?}", state.denoiser, cfg.denoiser));
+        return Err(format!(
+            "the checkpoint's denoiser config {:?} differs from the requested {:?}",
+            state.denoiser, cfg.denoiser
+        ));
     }
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(read("model.bpk")?)).map_err(|e| e.to_string())?;
     let model = state.denoiser.init(device)?.try_load_record(record).map_err(|e| e.to_string())?;
@@ -148,13 +170,23 @@ pub trait TrainObserver {
 /// Train on latent clips (from [`super::data::encode_clips`]) with cached
 /// caption features. `device` must have autodiff. Writes `out_dir/checkpoint/`,
 /// `denoiser.bin` (weights for shipping) and `log.jsonl`.
-pub fn train(device: &Device, cfg: &DenoiserTrainConfig, train: &[LatentClip], val: &[LatentClip], cache: &FeatureCache, out_dir: &Path, resume: bool, observer: &mut dyn TrainObserver) -> Result<f64, String> {
+pub fn train(
+    device: &Device,
+    cfg: &DenoiserTrainConfig,
+    train: &[LatentClip],
+    val: &[LatentClip],
+    cache: &FeatureCache,
+    out_dir: &Path,
+    resume: bool,
+    observer: &mut dyn TrainObserver,
+) -> Result<f64, String> {
     if train.is_empty() {
         return Err("no training clips".into());
     }
     std::fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
     let schedule = NoiseSchedule::salad();
-    let (train_buckets, val_buckets) = (LengthBuckets::new(train, cfg.length_buckets), LengthBuckets::new(val, cfg.length_buckets));
+    let (train_buckets, val_buckets) =
+        (LengthBuckets::new(train, cfg.length_buckets), LengthBuckets::new(val, cfg.length_buckets));
     let (mut model, mut optim, mut state) = match if resume { load(out_dir, cfg, device)? } else { None } {
         Some(l) => l,
         None => {
@@ -163,21 +195,34 @@ pub fn train(device: &Device, cfg: &DenoiserTrainConfig, train: &[LatentClip], v
             let model = match &cfg.init {
                 Some(path) => {
                     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-                    let (m, c) = Denoiser::load_bytes(&bytes, device).map_err(|e| format!("{}: {e}", path.display()))?;
+                    let (m, c) =
+                        Denoiser::load_bytes(&bytes, device).map_err(|e| format!("{}: {e}", path.display()))?;
                     if c != cfg.denoiser {
-                        return Err(format!("{}: its denoiser config {c:?} differs from the requested {:?}", path.display(), cfg.denoiser));
+                        return Err(format!(
+                            "{}: its denoiser config {c:?} differs from the requested {:?}",
+                            path.display(),
+                            cfg.denoiser
+                        ));
                     }
                     m
                 }
                 None => cfg.denoiser.init(device)?,
             };
-            (model, cfg.optimizer(), State { step: 0, rng, denoiser: cfg.denoiser.clone(), best_val: None, elapsed_s: 0.0 })
+            (
+                model,
+                cfg.optimizer(),
+                State { step: 0, rng, denoiser: cfg.denoiser.clone(), best_val: None, elapsed_s: 0.0 },
+            )
         }
     };
     device.seed(cfg.seed ^ state.step as u64);
     let mut rng = state.rng.restore()?;
-    let mut log = std::fs::OpenOptions::new().create(true).append(true).open(out_dir.join("log.jsonl")).map_err(|e| e.to_string())?;
-    let (session, before) = (Instant::now(), state.elapsed_s);
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(out_dir.join("log.jsonl"))
+        .map_err(|e| e.to_string())?;
+    let (started, before) = (Instant::now(), state.elapsed_s);
     let (mut last_ckpt, mut t_log, mut sum, mut n) = (Instant::now(), Instant::now(), 0f64, 0usize);
     let mut last = f64::NAN;
     while state.step < cfg.max_steps {
@@ -204,14 +249,20 @@ pub fn train(device: &Device, cfg: &DenoiserTrainConfig, train: &[LatentClip], v
             let mut vr = ChaCha8Rng::seed_from_u64(99);
             let valid = model.valid();
             let vdev = valid.input1.weight.device();
-            let vals: Vec<f64> = (0..8).map(|_| loss(&valid, &schedule, cache, val, &val_buckets, cfg, &mut vr, &vdev).map(|t| t.into_scalar::<f32>() as f64)).collect::<Result<_, _>>()?;
+            let vals: Vec<f64> = (0..8)
+                .map(|_| {
+                    loss(&valid, &schedule, cache, val, &val_buckets, cfg, &mut vr, &vdev)
+                        .map(|t| t.into_scalar::<f32>() as f64)
+                })
+                .collect::<Result<_, _>>()?;
             let vloss = vals.iter().sum::<f64>() / vals.len() as f64;
-            writeln!(log, "{}", serde_json::json!({"kind": "val", "step": state.step, "loss": vloss})).map_err(|e| e.to_string())?;
+            writeln!(log, "{}", serde_json::json!({"kind": "val", "step": state.step, "loss": vloss}))
+                .map_err(|e| e.to_string())?;
             state.best_val = Some(state.best_val.map_or(vloss, |b: f64| b.min(vloss)));
         }
         if done || last_ckpt.elapsed().as_secs_f64() > cfg.checkpoint_minutes * 60.0 {
             state.rng = RngState::of(&rng);
-            state.elapsed_s = before + session.elapsed().as_secs_f64();
+            state.elapsed_s = before + started.elapsed().as_secs_f64();
             save(out_dir, &model, &optim, &state)?;
             observer.checkpoint(state.step, &model.valid())?;
             last_ckpt = Instant::now();

@@ -20,10 +20,13 @@ impl NoiseSchedule {
             })
             .collect();
         let mut acc = 1.0;
-        let alphas_cumprod = betas.iter().map(|b| {
-            acc *= 1.0 - b;
-            acc
-        }).collect();
+        let alphas_cumprod = betas
+            .iter()
+            .map(|b| {
+                acc *= 1.0 - b;
+                acc
+            })
+            .collect();
         NoiseSchedule { betas, alphas_cumprod }
     }
 
@@ -95,8 +98,14 @@ mod tests {
     fn v_prediction_inverts_noising() {
         let device = Device::default();
         let s = NoiseSchedule::salad();
-        let x0 = Tensor::<4>::from_data(TensorData::new((0..24).map(|i| (i as f32 * 0.37).sin()).collect::<Vec<_>>(), [2, 3, 1, 4]), &device);
-        let eps = Tensor::<4>::from_data(TensorData::new((0..24).map(|i| (i as f32 * 1.3).cos()).collect::<Vec<_>>(), [2, 3, 1, 4]), &device);
+        let x0 = Tensor::<4>::from_data(
+            TensorData::new((0..24).map(|i| (i as f32 * 0.37).sin()).collect::<Vec<_>>(), [2, 3, 1, 4]),
+            &device,
+        );
+        let eps = Tensor::<4>::from_data(
+            TensorData::new((0..24).map(|i| (i as f32 * 1.3).cos()).collect::<Vec<_>>(), [2, 3, 1, 4]),
+            &device,
+        );
         let t = [10, 900];
         let xt = s.add_noise(x0.clone(), eps.clone(), &t);
         let v = s.velocity(x0.clone(), eps.clone(), &t);

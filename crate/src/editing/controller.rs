@@ -51,12 +51,22 @@ pub enum CrossEdit {
     /// Source maps for the first `fraction` of the steps (τ = (1 − fraction)·T),
     /// carried to the target's tokens by `columns[j]` = (source token, weight)
     /// pairs; a swapped word of n pieces shares its source word's attention.
-    WordSwap { fraction: f64, columns: Vec<Vec<(usize, f32)>> },
+    WordSwap {
+        fraction: f64,
+        columns: Vec<Vec<(usize, f32)>>,
+    },
     /// `map[j]`: the source token of edited token j, None for a new token.
-    Refine { map: Vec<Option<usize>> },
+    Refine {
+        map: Vec<Option<usize>>,
+    },
     /// Columns of the chosen tokens scaled by `scale`, no renormalisation.
-    Reweight { tokens: Vec<usize>, scale: f64 },
-    Mirror { mode: MirrorMode },
+    Reweight {
+        tokens: Vec<usize>,
+        scale: f64,
+    },
+    Mirror {
+        mode: MirrorMode,
+    },
 }
 
 pub struct EditController {
@@ -104,7 +114,8 @@ impl EditController {
             CrossEdit::Refine { map } => {
                 let l = src.dims()[3];
                 let idx: Vec<i64> = (0..l).map(|j| map.get(j).copied().flatten().unwrap_or(0) as i64).collect();
-                let keep: Vec<f32> = (0..l).map(|j| if map.get(j).copied().flatten().is_some() { 1.0 } else { 0.0 }).collect();
+                let keep: Vec<f32> =
+                    (0..l).map(|j| if map.get(j).copied().flatten().is_some() { 1.0 } else { 0.0 }).collect();
                 let idx = Tensor::<1, Int>::from_data(TensorData::new(idx, [l]), &device);
                 let keep = Tensor::<1>::from_data(TensorData::new(keep, [l]), &device).reshape([1, 1, 1, l]);
                 src.select(3, idx) * keep.clone() + own * (keep.neg() + 1.0)
@@ -253,7 +264,8 @@ mod tests {
     fn refine_takes_aligned_source_columns() {
         let d = Device::default();
         let (src, own) = (map(&d), map(&d));
-        let c = EditController::new(CrossEdit::Refine { map: vec![Some(0), Some(1), None, Some(2), Some(3)] }, 0.2, 50, 4);
+        let c =
+            EditController::new(CrossEdit::Refine { map: vec![Some(0), Some(1), None, Some(2), Some(3)] }, 0.2, 50, 4);
         let out = c.edit_cross(src.clone(), own.clone());
         let e = |a: Tensor<4>, b: Tensor<4>| -> f32 { (a - b).abs().max().into_scalar() };
         assert_eq!(e(out.clone().narrow(3, 0, 2), src.clone().narrow(3, 0, 2)), 0.0);

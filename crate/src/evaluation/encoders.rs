@@ -66,7 +66,10 @@ impl MotionEncoder {
             .iter()
             .map(|&s| {
                 let k = if s == 2 { 5 } else { 3 };
-                Conv1dConfig::new(h, h, k).with_stride(s).with_padding(PaddingConfig1d::Explicit(k / 2, k / 2)).init(device)
+                Conv1dConfig::new(h, h, k)
+                    .with_stride(s)
+                    .with_padding(PaddingConfig1d::Explicit(k / 2, k / 2))
+                    .init(device)
             })
             .collect();
         MotionEncoder {
@@ -93,7 +96,10 @@ impl MotionEncoder {
             h = leaky_relu(conv.forward(h), SLOPE) * time_mask(&len, frames, &device);
         }
         let m = time_mask(&len, frames, &device);
-        let count = Tensor::<1>::from_data(TensorData::new(len.iter().map(|&l| l.max(1) as f32).collect::<Vec<_>>(), [b]), &device);
+        let count = Tensor::<1>::from_data(
+            TensorData::new(len.iter().map(|&l| l.max(1) as f32).collect::<Vec<_>>(), [b]),
+            &device,
+        );
         let mean = h.clone().sum_dim(2).squeeze_dims::<2>(&[2]) / count.unsqueeze_dim::<2>(1);
         let max = (h + (m - 1.0) * 1e4).max_dim(2).squeeze_dims::<2>(&[2]);
         let pooled = leaky_relu(self.pool.forward(Tensor::cat(vec![mean, max], 1)), SLOPE);
@@ -179,8 +185,12 @@ mod tests {
     fn a_code_does_not_depend_on_its_batch_padding() {
         let d = Device::flex();
         d.seed(3);
-        let e = EvaluatorConfig { feature_dim: 6, hidden: 8, embed: 4, text_dim: 5, labels: vec!["a".into(), "b".into()] }.init(&d).unwrap();
-        let long: Vec<f32> = Tensor::<2>::random([50, 6], Distribution::Normal(0.0, 1.0), &d).into_data().try_into_vec_as().unwrap();
+        let e =
+            EvaluatorConfig { feature_dim: 6, hidden: 8, embed: 4, text_dim: 5, labels: vec!["a".into(), "b".into()] }
+                .init(&d)
+                .unwrap();
+        let long: Vec<f32> =
+            Tensor::<2>::random([50, 6], Distribution::Normal(0.0, 1.0), &d).into_data().try_into_vec_as().unwrap();
         let short = &long[..21 * 6];
         let (x, l) = motion_batch(&[short], 6, &d);
         let alone = rows(e.embed_motion(x, &l));
@@ -193,7 +203,8 @@ mod tests {
         assert_eq!(e.classify(motion_batch(&[short], 6, &d).0, &[21]).dims(), [1, 2]);
         assert!(EvaluatorConfig { labels: vec![], ..EvaluatorConfig::new(vec![]) }.init(&d).is_err());
         // Weights files round-trip; another kind of file is refused.
-        let cfg = EvaluatorConfig { feature_dim: 6, hidden: 8, embed: 4, text_dim: 5, labels: vec!["a".into(), "b".into()] };
+        let cfg =
+            EvaluatorConfig { feature_dim: 6, hidden: 8, embed: 4, text_dim: 5, labels: vec!["a".into(), "b".into()] };
         let (back, c2) = Evaluator::load_bytes(&e.to_bytes(&cfg).unwrap(), &d).unwrap();
         assert_eq!(c2, cfg);
         let (x, l) = motion_batch(&[short], 6, &d);

@@ -60,7 +60,12 @@ pub fn diversity(codes: &Codes, pairs: usize, seed: u64) -> f64 {
 /// Mean distance between pairs of motions generated for the same prompt:
 /// `groups[p]` holds the codes of prompt p's motions (10 pairs each in the paper).
 pub fn multimodality(groups: &[Vec<Vec<f32>>], pairs: usize, seed: u64) -> f64 {
-    let per: Vec<f64> = groups.iter().enumerate().filter(|(_, g)| g.len() >= 2).map(|(p, g)| diversity(g, pairs, seed + p as u64)).collect();
+    let per: Vec<f64> = groups
+        .iter()
+        .enumerate()
+        .filter(|(_, g)| g.len() >= 2)
+        .map(|(p, g)| diversity(g, pairs, seed + p as u64))
+        .collect();
     per.iter().sum::<f64>() / per.len().max(1) as f64
 }
 
@@ -112,7 +117,16 @@ mod tests {
 
     fn gaussian(n: usize, d: usize, shift: f32, scale: f32, seed: u64) -> Vec<Vec<f32>> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        (0..n).map(|_| (0..d).map(|_| { let z: f64 = StandardNormal.sample(&mut rng); shift + scale * z as f32 }).collect()).collect()
+        (0..n)
+            .map(|_| {
+                (0..d)
+                    .map(|_| {
+                        let z: f64 = StandardNormal.sample(&mut rng);
+                        shift + scale * z as f32
+                    })
+                    .collect()
+            })
+            .collect()
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! [`metrics`]. Reconstruction MPJPE lives with the VAE ([`crate::vae::eval`]).
 
 pub mod encoders;
+pub mod families;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod metrics;
 pub mod physics;

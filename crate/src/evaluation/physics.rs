@@ -52,12 +52,16 @@ pub fn physics(joints: &[Vec<[f64; 3]>], skel: &Skeleton, fps: f64) -> PhysicsSt
             }
         }
     }
-    let penetration = joints.iter().map(|p| (-p.iter().map(|j| j[1]).fold(f64::INFINITY, f64::min)).max(0.0)).sum::<f64>();
+    let penetration =
+        joints.iter().map(|p| (-p.iter().map(|j| j[1]).fold(f64::INFINITY, f64::min)).max(0.0)).sum::<f64>();
     let (mut jerk, mut jn) = (0.0, 0usize);
     for t in 3..n {
         for j in 0..joints[t].len() {
             let d: f64 = (0..3)
-                .map(|k| (joints[t][j][k] - 3.0 * joints[t - 1][j][k] + 3.0 * joints[t - 2][j][k] - joints[t - 3][j][k]).powi(2))
+                .map(|k| {
+                    (joints[t][j][k] - 3.0 * joints[t - 1][j][k] + 3.0 * joints[t - 2][j][k] - joints[t - 3][j][k])
+                        .powi(2)
+                })
                 .sum::<f64>()
                 .sqrt();
             jerk += d * fps.powi(3);
@@ -77,7 +81,8 @@ pub fn physics(joints: &[Vec<[f64; 3]>], skel: &Skeleton, fps: f64) -> PhysicsSt
 /// Frame-weighted mean of several motions' statistics.
 pub fn mean(stats: &[PhysicsStats]) -> PhysicsStats {
     let total: usize = stats.iter().map(|s| s.frames).sum();
-    let w = |f: fn(&PhysicsStats) -> f64| stats.iter().map(|s| f(s) * s.frames as f64).sum::<f64>() / total.max(1) as f64;
+    let w =
+        |f: fn(&PhysicsStats) -> f64| stats.iter().map(|s| f(s) * s.frames as f64).sum::<f64>() / total.max(1) as f64;
     PhysicsStats {
         skating_m_s: w(|s| s.skating_m_s),
         skating_wide_m_s: w(|s| s.skating_wide_m_s),
@@ -104,7 +109,16 @@ mod tests {
             }
         }
         let low = rest.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
-        (0..frames).map(|t| rest.iter().map(|p| { let d = f(t); [p[0] + d[0], p[1] - low + d[1], p[2] + d[2]] }).collect()).collect()
+        (0..frames)
+            .map(|t| {
+                rest.iter()
+                    .map(|p| {
+                        let d = f(t);
+                        [p[0] + d[0], p[1] - low + d[1], p[2] + d[2]]
+                    })
+                    .collect()
+            })
+            .collect()
     }
 
     #[test]

@@ -67,10 +67,19 @@ impl EvaluatorTrainConfig {
 }
 
 /// Unit-norm sentence embeddings (MiniLM mean pooling) of `captions`, in batches.
-pub fn sentence_table(encoder: &TextEncoder, captions: &[String], batch: usize, mut progress: impl FnMut(usize)) -> Result<Vec<Vec<f32>>, String> {
+pub fn sentence_table(
+    encoder: &TextEncoder,
+    captions: &[String],
+    batch: usize,
+    mut progress: impl FnMut(usize),
+) -> Result<Vec<Vec<f32>>, String> {
     let mut out = Vec::with_capacity(captions.len());
     for chunk in captions.chunks(batch.max(1)) {
-        let tokens = chunk.iter().map(|c| encoder.tokenizer().encode(c)).collect::<Result<Vec<_>, _>>().map_err(|e| e.to_string())?;
+        let tokens = chunk
+            .iter()
+            .map(|c| encoder.tokenizer().encode(c))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| e.to_string())?;
         let e = encoder.forward(tokens).map_err(|e| e.to_string())?.sentence_embeddings();
         let h = e.dims()[1];
         let v: Vec<f32> = e.into_data().try_into_vec_as().map_err(|e| format!("{e:?}"))?;
@@ -90,7 +99,12 @@ pub fn classify_motions(e: &Evaluator, motions: &[&[f32]], dim: usize, device: &
     run_batched(motions, dim, |x, l| e.classify(x, l), device)
 }
 
-fn run_batched(motions: &[&[f32]], dim: usize, f: impl Fn(Tensor<3>, &[usize]) -> Tensor<2>, device: &Device) -> Vec<Vec<f32>> {
+fn run_batched(
+    motions: &[&[f32]],
+    dim: usize,
+    f: impl Fn(Tensor<3>, &[usize]) -> Tensor<2>,
+    device: &Device,
+) -> Vec<Vec<f32>> {
     let mut order: Vec<usize> = (0..motions.len()).collect();
     order.sort_by_key(|&i| motions[i].len());
     let mut out = vec![Vec::new(); motions.len()];
@@ -129,7 +143,14 @@ fn cosine(a: &[f32], b: &[f32]) -> f32 {
 }
 
 /// The symmetric InfoNCE loss of a batch of (motion, caption) pairs.
-fn contrastive(e: &Evaluator, clips: &[&EvalClip], table: &[Vec<f32>], cfg: &EvaluatorTrainConfig, rng: &mut ChaCha8Rng, device: &Device) -> Tensor<1> {
+fn contrastive(
+    e: &Evaluator,
+    clips: &[&EvalClip],
+    table: &[Vec<f32>],
+    cfg: &EvaluatorTrainConfig,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+) -> Tensor<1> {
     let dim = cfg.evaluator.feature_dim;
     let len = rng.random_range(cfg.min_crop..=cfg.max_crop);
     let rows: Vec<&[f32]> = clips.iter().map(|c| crop(c, len, dim, rng)).collect();
@@ -142,7 +163,11 @@ fn contrastive(e: &Evaluator, clips: &[&EvalClip], table: &[Vec<f32>], cfg: &Eva
     let mask: Vec<f32> = (0..b * b)
         .map(|k| {
             let (i, j) = (k / b, k % b);
-            if i != j && cosine(&table[sent[i]], &table[sent[j]]) >= cfg.same_text { -1e4 } else { 0.0 }
+            if i != j && cosine(&table[sent[i]], &table[sent[j]]) >= cfg.same_text {
+                -1e4
+            } else {
+                0.0
+            }
         })
         .collect();
     let mask = Tensor::<2>::from_data(TensorData::new(mask, [b, b]), device);
@@ -154,14 +179,21 @@ fn contrastive(e: &Evaluator, clips: &[&EvalClip], table: &[Vec<f32>], cfg: &Eva
 }
 
 /// Cross-entropy of the label classifier on a batch of labelled clips.
-fn classification(e: &Evaluator, clips: &[&EvalClip], cfg: &EvaluatorTrainConfig, rng: &mut ChaCha8Rng, device: &Device) -> Tensor<1> {
+fn classification(
+    e: &Evaluator,
+    clips: &[&EvalClip],
+    cfg: &EvaluatorTrainConfig,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+) -> Tensor<1> {
     let dim = cfg.evaluator.feature_dim;
     let len = rng.random_range(cfg.min_crop..=cfg.max_crop);
     let rows: Vec<&[f32]> = clips.iter().map(|c| crop(c, len, dim, rng)).collect();
     let (x, l) = motion_batch(&rows, dim, device);
     let logits = e.classify(x, &l);
     let k = logits.dims()[1];
-    let target: Vec<f32> = clips.iter().flat_map(|c| (0..k).map(move |j| if Some(j) == c.label { 1.0 } else { 0.0 })).collect();
+    let target: Vec<f32> =
+        clips.iter().flat_map(|c| (0..k).map(move |j| if Some(j) == c.label { 1.0 } else { 0.0 })).collect();
     let target = Tensor::<2>::from_data(TensorData::new(target, [clips.len(), k]), device);
     (log_softmax(logits, 1) * target).sum().reshape([1]) / -(clips.len() as f64)
 }
@@ -191,7 +223,11 @@ pub fn validate(e: &Evaluator, clips: &[EvalClip], table: &[Vec<f32>], dim: usiz
     let labelled: Vec<&EvalClip> = clips.iter().filter(|c| c.label.is_some()).collect();
     let logits = classify_motions(e, &labelled.iter().map(|c| c.features.as_slice()).collect::<Vec<_>>(), dim, device);
     let right = labelled.iter().zip(&logits).filter(|(c, l)| c.label == Some(argmax(l))).count();
-    EvalValidation { r_precision_top1: r[0], r_precision_top3: r[2], label_accuracy: right as f64 / labelled.len().max(1) as f64 }
+    EvalValidation {
+        r_precision_top1: r[0],
+        r_precision_top3: r[2],
+        label_accuracy: right as f64 / labelled.len().max(1) as f64,
+    }
 }
 
 pub fn argmax(v: &[f32]) -> usize {
@@ -201,10 +237,24 @@ pub fn argmax(v: &[f32]) -> usize {
 /// Train on `train` (validating on `val`), writing `out/evaluator.bin` (the
 /// weights of the best validation top-3) and `out/log.jsonl`. `device` must
 /// have autodiff. Returns the best validation numbers.
-pub fn train(device: &Device, cfg: &EvaluatorTrainConfig, train: &[EvalClip], val: &[EvalClip], table: &[Vec<f32>], out: &Path, mut progress: impl FnMut(usize, f64)) -> Result<EvalValidation, String> {
+pub fn train(
+    device: &Device,
+    cfg: &EvaluatorTrainConfig,
+    train: &[EvalClip],
+    val: &[EvalClip],
+    table: &[Vec<f32>],
+    out: &Path,
+    mut progress: impl FnMut(usize, f64),
+) -> Result<EvalValidation, String> {
     let labelled: Vec<&EvalClip> = train.iter().filter(|c| c.label.is_some()).collect();
     if train.len() < cfg.batch_size || labelled.len() < cfg.batch_size || val.is_empty() {
-        return Err(format!("too few clips for batches of {}: {} train ({} labelled), {} val", cfg.batch_size, train.len(), labelled.len(), val.len()));
+        return Err(format!(
+            "too few clips for batches of {}: {} train ({} labelled), {} val",
+            cfg.batch_size,
+            train.len(),
+            labelled.len(),
+            val.len()
+        ));
     }
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let mut log = std::fs::File::create(out.join("log.jsonl")).map_err(|e| e.to_string())?;
@@ -218,8 +268,10 @@ pub fn train(device: &Device, cfg: &EvaluatorTrainConfig, train: &[EvalClip], va
     for step in 1..=cfg.steps {
         let lr = cfg.lr * (step as f64 / cfg.warmup_steps.max(1) as f64).min(1.0);
         let pairs: Vec<&EvalClip> = (0..cfg.batch_size).map(|_| &train[rng.random_range(0..train.len())]).collect();
-        let labels: Vec<&EvalClip> = (0..cfg.batch_size).map(|_| labelled[rng.random_range(0..labelled.len())]).collect();
-        let loss = contrastive(&model, &pairs, table, cfg, &mut rng, device) + classification(&model, &labels, cfg, &mut rng, device);
+        let labels: Vec<&EvalClip> =
+            (0..cfg.batch_size).map(|_| labelled[rng.random_range(0..labelled.len())]).collect();
+        let loss = contrastive(&model, &pairs, table, cfg, &mut rng, device)
+            + classification(&model, &labels, cfg, &mut rng, device);
         let v = loss.clone().into_scalar::<f32>() as f64;
         if !v.is_finite() {
             return Err(format!("step {step}: the evaluator's loss is {v} (diverged)"));
@@ -235,10 +287,12 @@ pub fn train(device: &Device, cfg: &EvaluatorTrainConfig, train: &[EvalClip], va
         if step % cfg.val_every.max(1) == 0 || step == cfg.steps {
             let valid = model.valid();
             let r = validate(&valid, val, table, dim, &valid.motion.devices()[0]);
-            writeln!(log, "{}", serde_json::json!({"kind": "val", "step": step, "val": r})).map_err(|e| e.to_string())?;
+            writeln!(log, "{}", serde_json::json!({"kind": "val", "step": step, "val": r}))
+                .map_err(|e| e.to_string())?;
             if best.is_none_or(|b| r.r_precision_top3 + r.label_accuracy > b.r_precision_top3 + b.label_accuracy) {
                 best = Some(r);
-                std::fs::write(out.join("evaluator.bin"), valid.to_bytes(&cfg.evaluator)?).map_err(|e| e.to_string())?;
+                std::fs::write(out.join("evaluator.bin"), valid.to_bytes(&cfg.evaluator)?)
+                    .map_err(|e| e.to_string())?;
             }
         }
     }
@@ -258,7 +312,13 @@ mod tests {
                 let (k, frames) = (i % 2, rng.random_range(40..70));
                 let centre = if k == 0 { 1.0 } else { -1.0 };
                 let noise = Normal::new(centre, 0.5).unwrap();
-                EvalClip { name: format!("c{i}"), features: (0..frames * 6).map(|_| noise.sample(&mut rng)).collect(), frames, sentences: vec![k], label: Some(k) }
+                EvalClip {
+                    name: format!("c{i}"),
+                    features: (0..frames * 6).map(|_| noise.sample(&mut rng)).collect(),
+                    frames,
+                    sentences: vec![k],
+                    label: Some(k),
+                }
             })
             .collect()
     }
@@ -266,17 +326,30 @@ mod tests {
     #[test]
     fn learns_two_separable_kinds_and_saves_the_best() {
         let dir = std::env::temp_dir().join(format!("salad-evaluator-test-{}", std::process::id()));
-        let ecfg = EvaluatorConfig { feature_dim: 6, hidden: 16, embed: 8, text_dim: 4, labels: vec!["a".into(), "b".into()] };
-        let cfg = EvaluatorTrainConfig { batch_size: 16, steps: 60, lr: 3e-3, warmup_steps: 5, val_every: 30, min_crop: 30, max_crop: 50, ..EvaluatorTrainConfig::new(ecfg) };
+        let ecfg =
+            EvaluatorConfig { feature_dim: 6, hidden: 16, embed: 8, text_dim: 4, labels: vec!["a".into(), "b".into()] };
+        let cfg = EvaluatorTrainConfig {
+            batch_size: 16,
+            steps: 60,
+            lr: 3e-3,
+            warmup_steps: 5,
+            val_every: 30,
+            min_crop: 30,
+            max_crop: 50,
+            ..EvaluatorTrainConfig::new(ecfg)
+        };
         let table = vec![vec![1.0, 0.0, 0.0, 0.0], vec![0.0, 1.0, 0.0, 0.0]];
         let device = Device::flex();
-        let best = train(&device.clone().autodiff(), &cfg, &clips(48, 1), &clips(64, 2), &table, &dir, |_, _| {}).unwrap();
+        let best =
+            train(&device.clone().autodiff(), &cfg, &clips(48, 1), &clips(64, 2), &table, &dir, |_, _| {}).unwrap();
         assert_eq!(best.label_accuracy, 1.0, "{best:?}");
         let (e, _) = Evaluator::load_bytes(&std::fs::read(dir.join("evaluator.bin")).unwrap(), &device).unwrap();
         assert_eq!(validate(&e, &clips(64, 2), &table, 6, &device).label_accuracy, 1.0);
         let log = std::fs::read_to_string(dir.join("log.jsonl")).unwrap();
         assert!(log.contains("\"val\""));
-        assert!(train(&device.clone().autodiff(), &cfg, &clips(4, 1), &clips(4, 2), &table, &dir, |_, _| {}).unwrap_err().contains("too few"));
+        assert!(train(&device.clone().autodiff(), &cfg, &clips(4, 1), &clips(4, 2), &table, &dir, |_, _| {})
+            .unwrap_err()
+            .contains("too few"));
         let _ = std::fs::remove_dir_all(dir);
     }
 }

@@ -54,7 +54,11 @@ pub struct Features {
 
 impl Features {
     pub fn frames(&self) -> usize {
-        if self.dim == 0 { 0 } else { self.data.len() / self.dim }
+        if self.dim == 0 {
+            0
+        } else {
+            self.data.len() / self.dim
+        }
     }
     pub fn row(&self, t: usize) -> &[f32] {
         &self.data[t * self.dim..(t + 1) * self.dim]
@@ -71,7 +75,11 @@ pub fn foot_contacts(skel: &Skeleton, p: &[Pose], threshold: f64) -> Vec<[f64; 4
         .map(|w| {
             let c = |j: usize| {
                 let d = sub(w[1][j], w[0][j]);
-                if dot(d, d) < threshold { 1.0 } else { 0.0 }
+                if dot(d, d) < threshold {
+                    1.0
+                } else {
+                    0.0
+                }
             };
             [c(skel.feet_left[0]), c(skel.feet_left[1]), c(skel.feet_right[0]), c(skel.feet_right[1])]
         })

@@ -196,7 +196,10 @@ mod tests {
         let worst = f.data.iter().zip(&locked.data).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
         assert!(worst < 1e-5, "features moved by {worst}");
         let rot = Layout::new(22).rot();
-        assert!((0..f.frames()).all(|t| f.row(t)[rot.clone()] == locked.row(t)[rot.clone()]), "rotations are kept as decoded");
+        assert!(
+            (0..f.frames()).all(|t| f.row(t)[rot.clone()] == locked.row(t)[rot.clone()]),
+            "rotations are kept as decoded"
+        );
     }
 
     #[test]

@@ -45,7 +45,11 @@ fn legs(skel: &Skeleton) -> [Leg; 2] {
 /// [0, 1]), or lower than `PLANT_HEIGHT`.
 pub fn planted(skel: &Skeleton, joints: &[Pose], labels: &[[f32; 4]]) -> Vec<[bool; 4]> {
     let feet = skel.contact_joints;
-    (0..joints.len()).map(|t| std::array::from_fn(|k| labels.get(t).is_some_and(|l| l[k] >= 0.5) || joints[t][feet[k]][1] < PLANT_HEIGHT)).collect()
+    (0..joints.len())
+        .map(|t| {
+            std::array::from_fn(|k| labels.get(t).is_some_and(|l| l[k] >= 0.5) || joints[t][feet[k]][1] < PLANT_HEIGHT)
+        })
+        .collect()
 }
 
 /// For each frame, the horizontal offset that pins one joint's planted run
@@ -206,13 +210,22 @@ mod tests {
             })
             .collect();
         let before = joints.clone();
-        let labels: Vec<[f32; 4]> = (0..30).map(|t| [(t <= 20) as u8 as f32, (t <= 20) as u8 as f32, 1.0, 1.0]).collect();
+        let labels: Vec<[f32; 4]> =
+            (0..30).map(|t| [(t <= 20) as u8 as f32, (t <= 20) as u8 as f32, 1.0, 1.0]).collect();
         let flags = planted(&HUMANML3D, &joints, &labels);
         assert!(flags[5][0] && !flags[25][0] && !flags[25][1], "labelled is planted, lifted is not");
         plant_feet(&HUMANML3D, &mut joints, &flags);
-        let slide = |p: &[Pose], j: usize, t: usize| norm(sub([p[t + 1][j][0], 0.0, p[t + 1][j][2]], [p[t][j][0], 0.0, p[t][j][2]]));
+        let slide = |p: &[Pose], j: usize, t: usize| {
+            norm(sub([p[t + 1][j][0], 0.0, p[t + 1][j][2]], [p[t][j][0], 0.0, p[t][j][2]]))
+        };
         for t in 0..20 {
-            assert!(slide(&joints, ankle, t) < 1e-6 && slide(&joints, toe, t) < 1e-6, "pinned at frame {t}: {} {} {:?}", slide(&joints, ankle, t), slide(&joints, toe, t), flags[t]);
+            assert!(
+                slide(&joints, ankle, t) < 1e-6 && slide(&joints, toe, t) < 1e-6,
+                "pinned at frame {t}: {} {} {:?}",
+                slide(&joints, ankle, t),
+                slide(&joints, toe, t),
+                flags[t]
+            );
             assert!(slide(&before, ankle, t) > 0.0049);
         }
         for (t, (p, q)) in joints.iter().zip(&before).enumerate() {

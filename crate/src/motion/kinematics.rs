@@ -43,9 +43,7 @@ pub fn ik_forward_dirs(skel: &Skeleton, joints: &[Pose]) -> Vec<Vec3> {
 /// scipy's `gaussian_filter1d(x, sigma, mode='nearest')` along time, per channel.
 pub fn gaussian_filter1d(x: &[Vec3], sigma: f64) -> Vec<Vec3> {
     let radius = (4.0 * sigma + 0.5) as isize;
-    let mut w: Vec<f64> = (-radius..=radius)
-        .map(|i| (-0.5 * (i as f64 / sigma).powi(2)).exp())
-        .collect();
+    let mut w: Vec<f64> = (-radius..=radius).map(|i| (-0.5 * (i as f64 / sigma).powi(2)).exp()).collect();
     let s: f64 = w.iter().sum();
     w.iter_mut().for_each(|v| *v /= s);
     let n = x.len() as isize;
@@ -125,9 +123,8 @@ pub fn forward_kinematics(skel: &Skeleton, rotations: &[Vec<Quat>], root: &[Vec3
 pub fn uniform_skeleton(skel: &Skeleton, joints: &[Pose]) -> Vec<Pose> {
     let src = offsets_from_pose(skel, &joints[0]);
     let tgt = skel.target_offsets();
-    let leg = |o: &[Vec3]| -> f64 {
-        skel.leg_joints.iter().map(|&j| o[j].iter().fold(0.0f64, |m, v| m.max(v.abs()))).sum()
-    };
+    let leg =
+        |o: &[Vec3]| -> f64 { skel.leg_joints.iter().map(|&j| o[j].iter().fold(0.0f64, |m, v| m.max(v.abs()))).sum() };
     let ratio = leg(&tgt) / leg(&src);
     let root: Vec<Vec3> = joints.iter().map(|p| scale(p[0], ratio)).collect();
     let rot = inverse_kinematics(skel, joints, false);
@@ -136,10 +133,7 @@ pub fn uniform_skeleton(skel: &Skeleton, joints: &[Pose]) -> Vec<Pose> {
 
 /// Mirror a motion left-right: negate x and swap counterpart joints.
 pub fn mirror(skel: &Skeleton, joints: &[Pose]) -> Vec<Pose> {
-    joints
-        .iter()
-        .map(|p| skel.mirror.iter().map(|&m| [-p[m][0], p[m][1], p[m][2]]).collect())
-        .collect()
+    joints.iter().map(|p| skel.mirror.iter().map(|&m| [-p[m][0], p[m][1], p[m][2]]).collect()).collect()
 }
 
 #[cfg(test)]

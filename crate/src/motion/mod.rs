@@ -9,6 +9,6 @@ pub mod kinematics;
 pub mod normalize;
 pub mod quat;
 
-pub use foot_lock::lock_feet;
 pub use features::{process_file, recover_from_ric, Features, Layout, FEET_THRESHOLD};
+pub use foot_lock::lock_feet;
 pub use kinematics::Pose;

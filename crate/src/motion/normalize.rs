@@ -64,8 +64,7 @@ impl Normalizer {
             }
         }
         let mean: Vec<f64> = sum.iter().map(|s| s / n as f64).collect();
-        let mut std: Vec<f64> =
-            sq.iter().zip(&mean).map(|(q, m)| (q / n as f64 - m * m).max(0.0).sqrt()).collect();
+        let mut std: Vec<f64> = sq.iter().zip(&mean).map(|(q, m)| (q / n as f64 - m * m).max(0.0).sqrt()).collect();
         let l = super::features::Layout::new(joints);
         for r in [0..1, 1..3, 3..4, l.ric(), l.rot(), l.vel(), l.contact()] {
             let m = std[r.clone()].iter().sum::<f64>() / r.len() as f64;

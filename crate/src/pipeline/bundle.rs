@@ -24,7 +24,8 @@ use std::collections::BTreeMap;
 pub const BUNDLE_FORMAT: u32 = 1;
 pub const BUNDLE_MANIFEST: &str = "model.json";
 /// Files every bundle has besides the manifest.
-pub const BUNDLE_FILES: [&str; 7] = ["vae.bin", "denoiser.bin", "Mean.npy", "Std.npy", MANIFEST_FILE, WEIGHTS_F16_FILE, TOKENIZER_FILE];
+pub const BUNDLE_FILES: [&str; 7] =
+    ["vae.bin", "denoiser.bin", "Mean.npy", "Std.npy", MANIFEST_FILE, WEIGHTS_F16_FILE, TOKENIZER_FILE];
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FileEntry {
@@ -56,9 +57,13 @@ impl BundleManifest {
     }
 
     pub fn from_json(bytes: &[u8]) -> Result<Self, SaladError> {
-        let m: BundleManifest = serde_json::from_slice(bytes).map_err(|e| arg(format!("{BUNDLE_MANIFEST} is not a model manifest: {e}")))?;
+        let m: BundleManifest = serde_json::from_slice(bytes)
+            .map_err(|e| arg(format!("{BUNDLE_MANIFEST} is not a model manifest: {e}")))?;
         if m.format != BUNDLE_FORMAT {
-            return Err(arg(format!("the model files are of format {}; this version reads format {BUNDLE_FORMAT}", m.format)));
+            return Err(arg(format!(
+                "the model files are of format {}; this version reads format {BUNDLE_FORMAT}",
+                m.format
+            )));
         }
         Ok(m)
     }
@@ -67,7 +72,11 @@ impl BundleManifest {
     pub fn verify(&self, name: &str, bytes: &[u8]) -> Result<(), SaladError> {
         let e = self.files.get(name).ok_or_else(|| arg(format!("{BUNDLE_MANIFEST} does not list {name}")))?;
         if e.bytes != bytes.len() as u64 {
-            return Err(arg(format!("{name} has {} bytes, the manifest says {} (truncated or a different file)", bytes.len(), e.bytes)));
+            return Err(arg(format!(
+                "{name} has {} bytes, the manifest says {} (truncated or a different file)",
+                bytes.len(),
+                e.bytes
+            )));
         }
         if e.sha256 != sha256_hex(bytes) {
             return Err(arg(format!("{name} is corrupt: its SHA-256 does not match the manifest")));
@@ -79,7 +88,8 @@ impl BundleManifest {
 impl Salad {
     /// Build the model from the bundle's files (name → bytes), all verified first.
     pub fn from_files(files: &BTreeMap<String, Vec<u8>>, device: &Device) -> Result<Salad, SaladError> {
-        let get = |n: &str| files.get(n).map(Vec::as_slice).ok_or_else(|| arg(format!("the model file {n} is missing")));
+        let get =
+            |n: &str| files.get(n).map(Vec::as_slice).ok_or_else(|| arg(format!("the model file {n} is missing")));
         let manifest = BundleManifest::from_json(get(BUNDLE_MANIFEST)?)?;
         for n in BUNDLE_FILES {
             manifest.verify(n, get(n)?)?;
@@ -87,7 +97,10 @@ impl Salad {
         let vae = Vae::load_bytes(get("vae.bin")?, device)?;
         let (denoiser, dcfg) = Denoiser::load_bytes(get("denoiser.bin")?, device).map_err(arg)?;
         if dcfg.latent_dim != vae.config.latent_dim {
-            return Err(arg(format!("the denoiser expects {}-channel latents, the VAE makes {}", dcfg.latent_dim, vae.config.latent_dim)));
+            return Err(arg(format!(
+                "the denoiser expects {}-channel latents, the VAE makes {}",
+                dcfg.latent_dim, vae.config.latent_dim
+            )));
         }
         let mean = npy::read_bytes(get("Mean.npy")?).map_err(|e| arg(format!("Mean.npy: {e}")))?;
         let std = npy::read_bytes(get("Std.npy")?).map_err(|e| arg(format!("Std.npy: {e}")))?;
@@ -95,11 +108,24 @@ impl Salad {
         if normalizer.dim() != vae.feature_dim() {
             return Err(arg(format!("Mean/Std have {} channels, the VAE {}", normalizer.dim(), vae.feature_dim())));
         }
-        let text = TextEncoder::from_served_bytes(get(MANIFEST_FILE)?, get(WEIGHTS_F16_FILE)?, get(TOKENIZER_FILE)?, device)?;
+        let text =
+            TextEncoder::from_served_bytes(get(MANIFEST_FILE)?, get(WEIGHTS_F16_FILE)?, get(TOKENIZER_FILE)?, device)?;
         if text.hidden_size() != dcfg.text_dim {
-            return Err(arg(format!("the denoiser reads {}-wide text features, the encoder gives {}", dcfg.text_dim, text.hidden_size())));
+            return Err(arg(format!(
+                "the denoiser reads {}-wide text features, the encoder gives {}",
+                dcfg.text_dim,
+                text.hidden_size()
+            )));
         }
-        Ok(Salad { vae, denoiser, text, normalizer, schedule: NoiseSchedule::salad(), limits: manifest.limits, foot_lock: true })
+        Ok(Salad {
+            vae,
+            denoiser,
+            text,
+            normalizer,
+            schedule: NoiseSchedule::salad(),
+            limits: manifest.limits,
+            foot_lock: true,
+        })
     }
 
     /// Read a bundle folder.
@@ -117,7 +143,12 @@ impl Salad {
 
 /// Write a bundle folder from its files (the manifest is made here).
 #[cfg(not(target_arch = "wasm32"))]
-pub fn write_bundle(dir: &std::path::Path, mut files: BTreeMap<String, Vec<u8>>, description: &str, limits: Limits) -> Result<(), String> {
+pub fn write_bundle(
+    dir: &std::path::Path,
+    mut files: BTreeMap<String, Vec<u8>>,
+    description: &str,
+    limits: Limits,
+) -> Result<(), String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let manifest = BundleManifest::describe(&files, description, limits);
     files.insert(BUNDLE_MANIFEST.into(), serde_json::to_vec_pretty(&manifest).map_err(|e| e.to_string())?);

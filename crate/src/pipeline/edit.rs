@@ -39,12 +39,21 @@ pub fn word_swap_columns(src: &Tokens, tgt: &Tokens) -> Result<Vec<Vec<(usize, f
         .collect())
 }
 
-/// Index of a word of the prompt, matched case-insensitively.
-fn find_word(tokens: &Tokens, word: &str) -> Result<usize, SaladError> {
+/// Every token of every occurrence of a word of the prompt, matched case-insensitively
+/// (Prompt-to-Prompt's `get_word_inds` for a word given as text: all its pieces, everywhere).
+pub fn word_tokens(tokens: &Tokens, word: &str) -> Result<Vec<usize>, SaladError> {
     let want = word.trim().to_lowercase();
-    tokens.words.iter().position(|w| w.to_lowercase() == want).ok_or_else(|| {
-        SaladError::Argument(format!("the word {word:?} is not in the prompt; its words are: {}", tokens.words.join(", ")))
-    })
+    let out: Vec<usize> = (0..tokens.words.len())
+        .filter(|&w| tokens.words[w].to_lowercase() == want)
+        .flat_map(|w| tokens.tokens_of_word(w))
+        .collect();
+    if out.is_empty() {
+        return Err(SaladError::Argument(format!(
+            "the word {word:?} is not in the prompt; its words are: {}",
+            tokens.words.join(", ")
+        )));
+    }
+    Ok(out)
 }
 
 impl Salad {
@@ -54,7 +63,9 @@ impl Salad {
         Ok(match edit {
             Edit::WordSwap { target, source_fraction } => {
                 if !(0.0..=1.0).contains(source_fraction) {
-                    return Err(SaladError::Argument(format!("the swap fraction must be in [0, 1], got {source_fraction}")));
+                    return Err(SaladError::Argument(format!(
+                        "the swap fraction must be in [0, 1], got {source_fraction}"
+                    )));
                 }
                 let tgt = tok.encode(target)?;
                 (CrossEdit::WordSwap { fraction: *source_fraction, columns: word_swap_columns(src, &tgt)? }, tgt)
@@ -65,12 +76,15 @@ impl Salad {
             }
             Edit::Reweight { word, scale } => {
                 if !scale.is_finite() || scale.abs() > 3.0 {
-                    return Err(SaladError::Argument(format!("the re-weighting scale must be between -3 and 3, got {scale}")));
+                    return Err(SaladError::Argument(format!(
+                        "the re-weighting scale must be between -3 and 3, got {scale}"
+                    )));
                 }
-                let w = find_word(src, word)?;
-                (CrossEdit::Reweight { tokens: src.tokens_of_word(w), scale: *scale }, src.clone())
+                (CrossEdit::Reweight { tokens: word_tokens(src, word)?, scale: *scale }, src.clone())
             }
-            Edit::Mirror { mode } => (CrossEdit::Mirror { mode: MirrorMode::parse(mode).map_err(SaladError::Argument)? }, src.clone()),
+            Edit::Mirror { mode } => {
+                (CrossEdit::Mirror { mode: MirrorMode::parse(mode).map_err(SaladError::Argument)? }, src.clone())
+            }
         })
     }
 
@@ -79,7 +93,10 @@ impl Salad {
         let g = &r.source;
         self.check(g)?;
         if !(0.0..=1.0).contains(&r.self_attn_fraction) {
-            return Err(SaladError::Argument(format!("the self-attention fraction must be in [0, 1], got {}", r.self_attn_fraction)));
+            return Err(SaladError::Argument(format!(
+                "the self-attention fraction must be in [0, 1], got {}",
+                r.self_attn_fraction
+            )));
         }
         let src = self.text.tokenizer().encode(&g.prompt)?;
         let (cross, tgt) = self.plan(&src, &r.edit)?;

@@ -6,18 +6,20 @@ mod edit;
 pub mod request;
 mod sample;
 
-pub use request::{AttentionMap, Edit, EditRequest, GenerateRequest, Limits, Motion, DEFAULT_GUIDANCE};
-pub use edit::EditJob;
+pub use edit::{word_tokens, EditJob};
+pub use request::{
+    AttentionMap, Edit, EditRequest, GenerateRequest, Limits, Motion, DEFAULT_GUIDANCE, DEFAULT_SOURCE_FRACTION,
+};
 pub use sample::{initial_noise, GenerateJob, Job, Latents, Progress};
 
 use crate::denoiser::Denoiser;
 use crate::diffusion::NoiseSchedule;
 use crate::motion::normalize::Normalizer;
 use crate::motion::{lock_feet, recover_from_ric, Features};
-use crate::HUMANML3D;
 use crate::skeleton::HUMANML3D_TOPOLOGY;
 use crate::text::{TextEncoder, TextError, Tokens};
 use crate::vae::{Vae, VaeError};
+use crate::HUMANML3D;
 use burn::tensor::{Device, Tensor, TensorData};
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -59,7 +61,11 @@ impl Salad {
         if r.frames < l.min_frames || r.frames > l.max_frames {
             return bad(format!(
                 "the length must be between {} and {} frames ({:.1} to {:.1} s), got {}",
-                l.min_frames, l.max_frames, l.min_frames as f64 / 20.0, l.max_frames as f64 / 20.0, r.frames
+                l.min_frames,
+                l.max_frames,
+                l.min_frames as f64 / 20.0,
+                l.max_frames as f64 / 20.0,
+                r.frames
             ));
         }
         if r.steps == 0 || r.steps > l.max_steps {
@@ -80,7 +86,11 @@ impl Salad {
 
     /// Generate several motions in one batched job (shared steps and guidance);
     /// each equals its own `generate`, to float rounding.
-    pub fn generate_batch(&self, rs: &[GenerateRequest], progress: &mut dyn Progress) -> Result<Vec<Motion>, SaladError> {
+    pub fn generate_batch(
+        &self,
+        rs: &[GenerateRequest],
+        progress: &mut dyn Progress,
+    ) -> Result<Vec<Motion>, SaladError> {
         let job = self.start_generate_batch(rs)?;
         self.run(job, progress)?.into_iter().map(|l| self.finish(l)).collect()
     }
@@ -95,15 +105,31 @@ impl Salad {
     /// The decoded, normalised features [1, N, 263] and the heat, read from
     /// the device by the caller, as a motion: denormalise, recover joints,
     /// words' attention maps.
-    pub fn motion(&self, decoded: Vec<f32>, heat: &[f32], heat_dims: [usize; 2], tokens: &Tokens) -> Result<Motion, SaladError> {
+    pub fn motion(
+        &self,
+        decoded: Vec<f32>,
+        heat: &[f32],
+        heat_dims: [usize; 2],
+        tokens: &Tokens,
+    ) -> Result<Motion, SaladError> {
         self.motion_with(decoded, heat, heat_dims, tokens, self.foot_lock)
     }
 
     /// [`Salad::motion`] with the foot lock chosen by the caller.
-    pub fn motion_with(&self, decoded: Vec<f32>, heat: &[f32], heat_dims: [usize; 2], tokens: &Tokens, foot_lock: bool) -> Result<Motion, SaladError> {
+    pub fn motion_with(
+        &self,
+        decoded: Vec<f32>,
+        heat: &[f32],
+        heat_dims: [usize; 2],
+        tokens: &Tokens,
+        foot_lock: bool,
+    ) -> Result<Motion, SaladError> {
         let dim = self.normalizer.dim();
         if decoded.is_empty() || decoded.len() % dim != 0 {
-            return Err(SaladError::Argument(format!("decoded motion of {} values is not frames x {dim}", decoded.len())));
+            return Err(SaladError::Argument(format!(
+                "decoded motion of {} values is not frames x {dim}",
+                decoded.len()
+            )));
         }
         let mut features = self.normalizer.denormalize(&Features { dim, data: decoded });
         if foot_lock {
@@ -116,7 +142,10 @@ impl Salad {
 }
 
 fn host<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, SaladError> {
-    t.into_data().convert::<f32>().try_into_vec::<f32>().map_err(|e| SaladError::Argument(format!("reading a result from the device failed: {e:?}")))
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .map_err(|e| SaladError::Argument(format!("reading a result from the device failed: {e:?}")))
 }
 
 /// Token heat [T·7, L] to word heat [7][T][W]: a word's map is the sum of its pieces'.
@@ -144,6 +173,7 @@ pub(crate) fn tensor_from(values: Vec<f32>, shape: [usize; 4], device: &Device) 
 /// The motion as JSON: `fps`, `frames`, `joints` (frames × 22 × [x, y, z]),
 /// and the attention maps with their words.
 pub fn motion_json(m: &Motion) -> String {
-    let joints: Vec<Vec<[f32; 3]>> = m.joints.chunks(66).map(|f| f.chunks(3).map(|c| [c[0], c[1], c[2]]).collect()).collect();
+    let joints: Vec<Vec<[f32; 3]>> =
+        m.joints.chunks(66).map(|f| f.chunks(3).map(|c| [c[0], c[1], c[2]]).collect()).collect();
     serde_json::json!({ "fps": m.fps, "frames": m.frames, "joints": joints, "attention": m.attention }).to_string()
 }

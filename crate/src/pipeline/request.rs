@@ -22,6 +22,15 @@ impl Default for Limits {
 /// weights/MODEL_CARD.md for the shipped weights (the paper uses 7.5).
 pub const DEFAULT_GUIDANCE: f64 = 5.5;
 
+/// Share of the steps that keep the source's cross-attention in a word swap: the
+/// paper's τ = 0.8·T, the official code's `src_proportion = 0.2`. The CLI, the wasm API,
+/// the npm package and the page all default to it.
+pub const DEFAULT_SOURCE_FRACTION: f64 = 0.2;
+
+fn default_source_fraction() -> f64 {
+    DEFAULT_SOURCE_FRACTION
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GenerateRequest {
     pub prompt: String,
@@ -44,7 +53,11 @@ impl GenerateRequest {
 pub enum Edit {
     /// Swap words (same number of words); the source's cross-attention is
     /// used for the first `source_fraction` of the steps (τ = (1 − f)·T).
-    WordSwap { target: String, source_fraction: f64 },
+    WordSwap {
+        target: String,
+        #[serde(default = "default_source_fraction")]
+        source_fraction: f64,
+    },
     /// Extend the prompt; aligned tokens keep the source's maps.
     Refine { target: String },
     /// Scale the attention to one word of the prompt by `scale` in [−3, 3].

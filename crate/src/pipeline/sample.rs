@@ -117,10 +117,23 @@ impl Salad {
         let (c, device) = (self.vae.config.latent_dim, self.device());
         let z = rs.iter().zip(&frames).map(|(r, &t)| {
             let z = initial_noise(r.seed, t, c, &device);
-            if t == t_max { z } else { Tensor::cat(vec![z, Tensor::zeros([1, t_max - t, 7, c], &device)], 1) }
+            if t == t_max {
+                z
+            } else {
+                Tensor::cat(vec![z, Tensor::zeros([1, t_max - t, 7, c], &device)], 1)
+            }
         });
         let z = Tensor::cat(z.collect(), 0);
-        Ok(GenerateJob { ddim, cond, guidance: first.guidance, z, heat: HeatMap::new(rs.len()), tokens, frames, next: 0 })
+        Ok(GenerateJob {
+            ddim,
+            cond,
+            guidance: first.guidance,
+            z,
+            heat: HeatMap::new(rs.len()),
+            tokens,
+            frames,
+            next: 0,
+        })
     }
 
     /// Drive a job to the end natively, telling `progress` after every step.
@@ -157,7 +170,9 @@ impl Job for GenerateJob {
         for (i, (tokens, &t)) in self.tokens.into_iter().zip(&self.frames).enumerate() {
             let z = self.z.clone().narrow(0, i, 1).narrow(1, 0, t);
             let heat = match &heat {
-                Some(h) => h.clone().narrow(0, i, 1).squeeze_dims::<2>(&[0]).narrow(0, 0, t * 7).narrow(1, 0, tokens.len()),
+                Some(h) => {
+                    h.clone().narrow(0, i, 1).squeeze_dims::<2>(&[0]).narrow(0, 0, t * 7).narrow(1, 0, tokens.len())
+                }
                 None => Tensor::zeros([t * 7, tokens.len()], &dev),
             };
             out.push(Latents { z, heat, tokens });

@@ -84,17 +84,38 @@ impl Renderer {
         let context = Context::from_gl_context(std::sync::Arc::new(context::Context::from_webgl2_context(gl)))
             .map_err(|e| js_error(format!("WebGL2 did not start: {e}")))?;
         let (w, h) = (canvas.width().max(1), canvas.height().max(1));
-        let camera = Camera::new_perspective(Viewport::new_at_origo(w, h), vec3(3.0, 2.0, 3.0), vec3(0.0, 0.9, 0.0), vec3(0.0, 1.0, 0.0), degrees(45.0), 0.05, 100.0);
+        let camera = Camera::new_perspective(
+            Viewport::new_at_origo(w, h),
+            vec3(3.0, 2.0, 3.0),
+            vec3(0.0, 0.9, 0.0),
+            vec3(0.0, 1.0, 0.0),
+            degrees(45.0),
+            0.05,
+            100.0,
+        );
         let mut ground = Gm::new(
             Mesh::new(&context, &CpuMesh::square()),
-            PhysicalMaterial::new_opaque(&context, &CpuMaterial { albedo: Srgba::new(235, 235, 238, 255), roughness: 0.9, metallic: 0.0, ..Default::default() }),
+            PhysicalMaterial::new_opaque(
+                &context,
+                &CpuMaterial {
+                    albedo: Srgba::new(235, 235, 238, 255),
+                    roughness: 0.9,
+                    metallic: 0.0,
+                    ..Default::default()
+                },
+            ),
         );
         ground.set_transformation(Mat4::from_angle_x(degrees(-90.0)) * Mat4::from_scale(5.0));
         let grid = Gm::new(
             InstancedMesh::new(&context, &grid_lines(), &CpuMesh::cube()),
             ColorMaterial { color: Srgba::new(170, 172, 180, 255), ..Default::default() },
         );
-        let mat = |c: &Context| PhysicalMaterial::new_opaque(c, &CpuMaterial { albedo: Srgba::WHITE, roughness: 0.6, metallic: 0.0, ..Default::default() });
+        let mat = |c: &Context| {
+            PhysicalMaterial::new_opaque(
+                c,
+                &CpuMaterial { albedo: Srgba::WHITE, roughness: 0.6, metallic: 0.0, ..Default::default() },
+            )
+        };
         let empty = Instances { transformations: vec![], colors: Some(vec![]), ..Default::default() };
         let bones = Gm::new(InstancedMesh::new(&context, &empty, &CpuMesh::cylinder(12)), mat(&context));
         let joints = Gm::new(InstancedMesh::new(&context, &empty, &CpuMesh::sphere(12)), mat(&context));
@@ -123,7 +144,10 @@ impl Renderer {
 
     /// Show this motion (an object from generate()), or nothing for `null`.
     #[wasm_bindgen(js_name = setMotion)]
-    pub fn set_motion(&mut self, #[wasm_bindgen(unchecked_param_type = "Motion | null")] motion: JsValue) -> Result<(), JsValue> {
+    pub fn set_motion(
+        &mut self,
+        #[wasm_bindgen(unchecked_param_type = "Motion | null")] motion: JsValue,
+    ) -> Result<(), JsValue> {
         if motion.is_null() || motion.is_undefined() {
             self.motion.clear();
             self.frames = 0;
@@ -191,7 +215,8 @@ impl Renderer {
         let pose = self.pose();
         let root = if self.follow { pose.first().copied().unwrap_or(vec3(0.0, 0.9, 0.0)) } else { vec3(0.0, 0.9, 0.0) };
         let target = vec3(root.x, 0.9, root.z);
-        let offset = vec3(self.yaw.sin() * self.pitch.cos(), self.pitch.sin(), self.yaw.cos() * self.pitch.cos()) * self.distance;
+        let offset = vec3(self.yaw.sin() * self.pitch.cos(), self.pitch.sin(), self.yaw.cos() * self.pitch.cos())
+            * self.distance;
         self.camera.set_view(target + offset, target, vec3(0.0, 1.0, 0.0));
         let mut bt = Vec::new();
         let mut bc = Vec::new();
@@ -202,18 +227,26 @@ impl Renderer {
             }
         }
         self.bones.set_instances(&Instances { transformations: bt, colors: Some(bc), ..Default::default() });
-        let jt: Vec<Mat4> = pose.iter().enumerate().map(|(j, p)| Mat4::from_translation(*p) * Mat4::from_scale(if j == 15 { 0.09 } else { 0.04 })).collect();
+        let jt: Vec<Mat4> = pose
+            .iter()
+            .enumerate()
+            .map(|(j, p)| Mat4::from_translation(*p) * Mat4::from_scale(if j == 15 { 0.09 } else { 0.04 }))
+            .collect();
         let jc: Vec<Srgba> = (0..pose.len()).map(side_color).collect();
         self.joints.set_instances(&Instances { transformations: jt, colors: Some(jc), ..Default::default() });
         // Keep the ground under the figure as it walks.
         let gx = (root.x / 0.5).round() * 0.5;
         let gz = (root.z / 0.5).round() * 0.5;
-        self.ground.set_transformation(Mat4::from_translation(vec3(gx, 0.0, gz)) * Mat4::from_angle_x(degrees(-90.0)) * Mat4::from_scale(5.0));
+        self.ground.set_transformation(
+            Mat4::from_translation(vec3(gx, 0.0, gz)) * Mat4::from_angle_x(degrees(-90.0)) * Mat4::from_scale(5.0),
+        );
         self.grid.set_transformation(Mat4::from_translation(vec3(gx, 0.0, gz)));
         if pose.is_empty() {
             self.sun.clear_shadow_map();
         } else {
-            self.sun.generate_shadow_map(1024, [&self.bones.geometry, &self.joints.geometry]).map_err(|e| js_error(format!("{e}")))?;
+            self.sun
+                .generate_shadow_map(1024, [&self.bones.geometry, &self.joints.geometry])
+                .map_err(|e| js_error(format!("{e}")))?;
         }
         let objects: [&dyn Object; 4] = [&self.ground, &self.grid, &self.bones, &self.joints];
         RenderTarget::screen(&self.context, w, h)

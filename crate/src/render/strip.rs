@@ -65,7 +65,11 @@ const FONT: [[u8; 5]; 95] = decode_font(FONT_HEX.as_bytes());
 
 const fn decode_font(hex: &[u8]) -> [[u8; 5]; 95] {
     const fn nibble(c: u8) -> u8 {
-        if c <= b'9' { c - b'0' } else { c - b'a' + 10 }
+        if c <= b'9' {
+            c - b'0'
+        } else {
+            c - b'a' + 10
+        }
     }
     assert!(hex.len() == 95 * 10);
     let mut out = [[0u8; 5]; 95];
@@ -159,7 +163,10 @@ fn validate(rows: &[StripRow], skel: &Skeleton, opts: &StripOptions) -> Result<(
         return Err("render_strip: no rows to render".into());
     }
     if opts.panels == 0 || opts.panel_size < 32 {
-        return Err(format!("render_strip: need panels >= 1 and panel_size >= 32, got {} and {}", opts.panels, opts.panel_size));
+        return Err(format!(
+            "render_strip: need panels >= 1 and panel_size >= 32, got {} and {}",
+            opts.panels, opts.panel_size
+        ));
     }
     let nj = skel.num_joints();
     for (r, row) in rows.iter().enumerate() {
@@ -168,10 +175,17 @@ fn validate(rows: &[StripRow], skel: &Skeleton, opts: &StripOptions) -> Result<(
         }
         for (f, frame) in row.frames.iter().enumerate() {
             if frame.len() != nj {
-                return Err(format!("render_strip: row {r} ({:?}) frame {f} has {} joints, expected {nj}", row.title, frame.len()));
+                return Err(format!(
+                    "render_strip: row {r} ({:?}) frame {f} has {} joints, expected {nj}",
+                    row.title,
+                    frame.len()
+                ));
             }
             if let Some(j) = frame.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
-                return Err(format!("render_strip: row {r} ({:?}) frame {f} joint {j} has a non-finite position", row.title));
+                return Err(format!(
+                    "render_strip: row {r} ({:?}) frame {f} joint {j} has a non-finite position",
+                    row.title
+                ));
             }
         }
     }
@@ -192,7 +206,8 @@ pub fn render_strip(rows: &[StripRow], skel: &Skeleton, opts: &StripOptions) -> 
     let row_h = title_h + ps + label_h;
     let width = opts.panels as u32 * opts.panel_size;
     let height = (rows.len() as f32 * row_h) as u32;
-    let pm = Pixmap::new(width, height).ok_or_else(|| format!("render_strip: cannot allocate a {width}x{height} image"))?;
+    let pm =
+        Pixmap::new(width, height).ok_or_else(|| format!("render_strip: cannot allocate a {width}x{height} image"))?;
     let mut cv = Canvas { pm };
     cv.pm.fill(Color::from_rgba8(BG[0], BG[1], BG[2], 255));
 
@@ -200,7 +215,13 @@ pub fn render_strip(rows: &[StripRow], skel: &Skeleton, opts: &StripOptions) -> 
     let bones: Vec<(usize, usize)> = skel.parents().iter().enumerate().filter_map(|(j, p)| p.map(|p| (p, j))).collect();
     let side = |j: usize| {
         let n = skel.joint_names[j];
-        if n.starts_with("left") { LEFT } else if n.starts_with("right") { RIGHT } else { MID }
+        if n.starts_with("left") {
+            LEFT
+        } else if n.starts_with("right") {
+            RIGHT
+        } else {
+            MID
+        }
     };
     let feet: Vec<usize> = skel.feet_left.iter().chain(&skel.feet_right).copied().collect();
     let head = skel.joint_index("head");
@@ -209,10 +230,12 @@ pub fn render_strip(rows: &[StripRow], skel: &Skeleton, opts: &StripOptions) -> 
     for (r, row) in rows.iter().enumerate() {
         let y0 = r as f32 * row_h;
         let proj: Vec<Vec<[f64; 3]>> = row.frames.iter().map(|f| f.iter().map(|p| project(p, cam)).collect()).collect();
-        let (hmin, hmax, vmin, vmax) = proj.iter().flatten().fold(
-            (f64::INFINITY, f64::NEG_INFINITY, 0.0f64, f64::NEG_INFINITY),
-            |(a, b, c, d), q| (a.min(q[0]), b.max(q[0]), c.min(q[1]), d.max(q[1])),
-        );
+        let (hmin, hmax, vmin, vmax) = proj
+            .iter()
+            .flatten()
+            .fold((f64::INFINITY, f64::NEG_INFINITY, 0.0f64, f64::NEG_INFINITY), |(a, b, c, d), q| {
+                (a.min(q[0]), b.max(q[0]), c.min(q[1]), d.max(q[1]))
+            });
         let body = (vmax - vmin).max(0.5);
         let margin = (ps * 0.07).round() as f64;
         let (inner_w, inner_h) = (ps as f64 - 2.0 * margin, ps as f64 - 2.0 * margin);
@@ -252,7 +275,8 @@ pub fn render_strip(rows: &[StripRow], skel: &Skeleton, opts: &StripOptions) -> 
             let q = &proj[f];
             let pts: Vec<(f32, f32)> = q.iter().map(to_px).collect();
             // Shadow under the figure.
-            let (fmin, fmax) = q.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p[0]), b.max(p[0])));
+            let (fmin, fmax) =
+                q.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p[0]), b.max(p[0])));
             let shadow_rx = ((fmax - fmin) * s / 2.0) as f32 + 3.0;
             cv.shadow(to_px(&[(fmin + fmax) / 2.0, 0.0, 0.0]).0, gy, shadow_rx, (lw * 1.2).max(2.0));
             // Bones, far ones first.
@@ -282,7 +306,12 @@ pub fn render_strip(rows: &[StripRow], skel: &Skeleton, opts: &StripOptions) -> 
 }
 
 /// [`render_strip`] written to `path`.
-pub fn save_strip(path: &std::path::Path, rows: &[StripRow], skel: &Skeleton, opts: &StripOptions) -> Result<(), String> {
+pub fn save_strip(
+    path: &std::path::Path,
+    rows: &[StripRow],
+    skel: &Skeleton,
+    opts: &StripOptions,
+) -> Result<(), String> {
     let png = render_strip(rows, skel, opts)?;
     std::fs::write(path, png).map_err(|e| format!("save_strip: cannot write {}: {e}", path.display()))
 }
@@ -309,7 +338,8 @@ mod tests {
                 let (a, sin, cos) = (if speed > 0.0 { 1.0 } else { 0.0 }, phase.sin(), phase.cos());
                 let mut local = [0.0; 22];
                 // Hips swing, the knee of the leg swinging forward bends, the arms swing against the legs.
-                (local[1], local[2], local[16], local[17]) = (-0.45 * a * sin, 0.45 * a * sin, 0.36 * a * sin, -0.36 * a * sin);
+                (local[1], local[2], local[16], local[17]) =
+                    (-0.45 * a * sin, 0.45 * a * sin, 0.36 * a * sin, -0.36 * a * sin);
                 (local[4], local[5]) = (0.9 * a * cos.max(0.0), 0.9 * a * (-cos).max(0.0));
                 let mut angle = [0.0; 22];
                 let mut pos = vec![[0.0; 3]; 22];
@@ -327,8 +357,12 @@ mod tests {
             .collect()
     }
 
-    fn is_blue(p: &[u8]) -> bool { p[2] > 170 && p[0] < 110 && p[1] < 150 }
-    fn is_red(p: &[u8]) -> bool { p[0] > 170 && p[1] < 110 && p[2] < 110 }
+    fn is_blue(p: &[u8]) -> bool {
+        p[2] > 170 && p[0] < 110 && p[1] < 150
+    }
+    fn is_red(p: &[u8]) -> bool {
+        p[0] > 170 && p[1] < 110 && p[2] < 110
+    }
 
     #[test]
     fn walking_figure_strip() {
@@ -377,7 +411,8 @@ mod tests {
         }
         // The standing row stays in place.
         let stand_c: Vec<f64> = (0..8).map(|k| stats(1, k).3).collect();
-        let spread = stand_c.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b)) - stand_c.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+        let spread = stand_c.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b))
+            - stand_c.iter().fold(f64::INFINITY, |a, &b| a.min(b));
         assert!(spread < 3.0, "standing figure drifts: {stand_c:?}");
     }
 

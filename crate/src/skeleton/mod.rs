@@ -52,11 +52,7 @@ impl Skeleton {
 
     /// Reference offsets: bone length times rest direction.
     pub fn target_offsets(&self) -> Vec<[f64; 3]> {
-        self.raw_offsets
-            .iter()
-            .zip(self.target_bone_lengths)
-            .map(|(d, l)| [d[0] * l, d[1] * l, d[2] * l])
-            .collect()
+        self.raw_offsets.iter().zip(self.target_bone_lengths).map(|(d, l)| [d[0] * l, d[1] * l, d[2] * l]).collect()
     }
 
     pub fn joint_index(&self, name: &str) -> Option<usize> {
@@ -72,18 +68,30 @@ impl Skeleton {
 pub const HUMANML3D: Skeleton = Skeleton {
     name: "humanml3d",
     joint_names: &[
-        "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
-        "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck",
-        "left_collar", "right_collar", "head", "left_shoulder", "right_shoulder",
-        "left_elbow", "right_elbow", "left_wrist", "right_wrist",
+        "pelvis",
+        "left_hip",
+        "right_hip",
+        "spine1",
+        "left_knee",
+        "right_knee",
+        "spine2",
+        "left_ankle",
+        "right_ankle",
+        "spine3",
+        "left_foot",
+        "right_foot",
+        "neck",
+        "left_collar",
+        "right_collar",
+        "head",
+        "left_shoulder",
+        "right_shoulder",
+        "left_elbow",
+        "right_elbow",
+        "left_wrist",
+        "right_wrist",
     ],
-    chains: &[
-        &[0, 2, 5, 8, 11],
-        &[0, 1, 4, 7, 10],
-        &[0, 3, 6, 9, 12, 15],
-        &[9, 14, 17, 19, 21],
-        &[9, 13, 16, 18, 20],
-    ],
+    chains: &[&[0, 2, 5, 8, 11], &[0, 1, 4, 7, 10], &[0, 3, 6, 9, 12, 15], &[9, 14, 17, 19, 21], &[9, 13, 16, 18, 20]],
     raw_offsets: &[
         [0.0, 0.0, 0.0],
         [1.0, 0.0, 0.0],
@@ -112,9 +120,8 @@ pub const HUMANML3D: Skeleton = Skeleton {
     // reference clip 012314, whose joints were retargeted to it; the test
     // `target_bones_match_reference` checks them against the fixture.
     target_bone_lengths: &[
-        0.0, 0.103074, 0.109883, 0.131568, 0.393623, 0.390188, 0.143190, 0.432433, 0.425643,
-        0.057365, 0.143382, 0.149419, 0.219360, 0.137487, 0.143383, 0.103039, 0.131614,
-        0.122984, 0.256840, 0.263092, 0.266012, 0.269876,
+        0.0, 0.103074, 0.109883, 0.131568, 0.393623, 0.390188, 0.143190, 0.432433, 0.425643, 0.057365, 0.143382,
+        0.149419, 0.219360, 0.137487, 0.143383, 0.103039, 0.131614, 0.122984, 0.256840, 0.263092, 0.266012, 0.269876,
     ],
     mirror: &[0, 2, 1, 3, 5, 4, 6, 8, 7, 9, 11, 10, 12, 14, 13, 15, 17, 16, 19, 18, 21, 20],
     face_joints: [2, 1, 17, 16],

@@ -7,12 +7,12 @@
 //! `embeddings.{word_embeddings, position_embeddings, token_type_embeddings, layer_norm}`,
 //! `layers.N.attention.{query, key, value, output, norm}`, `layers.N.{intermediate, output, norm}`.
 
+use crate::nn::gelu;
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::softmax;
 use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
-use crate::nn::gelu;
 
 /// Shape of the encoder; the defaults are all-MiniLM-L6-v2's.
 #[derive(Config, Debug, PartialEq)]
@@ -203,10 +203,7 @@ pub fn pad_batch(rows: &[&[u32]], pad_id: u32, device: &Device) -> (Tensor<2, In
             mask[i * l + j] = true;
         }
     }
-    (
-        Tensor::from_data(TensorData::new(ids, [b, l]), device),
-        Tensor::from_data(TensorData::new(mask, [b, l]), device),
-    )
+    (Tensor::from_data(TensorData::new(ids, [b, l]), device), Tensor::from_data(TensorData::new(mask, [b, l]), device))
 }
 
 #[cfg(test)]
@@ -246,7 +243,8 @@ mod tests {
     #[test]
     fn sentence_embedding_has_unit_norm_and_ignores_padding() {
         let dev = Device::flex();
-        let hidden = Tensor::<3>::from_data(TensorData::new(vec![3.0f32, 0.0, 1.0, 0.0, 100.0, 100.0], [1, 3, 2]), &dev);
+        let hidden =
+            Tensor::<3>::from_data(TensorData::new(vec![3.0f32, 0.0, 1.0, 0.0, 100.0, 100.0], [1, 3, 2]), &dev);
         let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true, true, false], [1, 3]), &dev);
         let e = to_vec(mean_pool_normalized(hidden, mask));
         assert!((e[0] - 1.0).abs() < 1e-6 && e[1].abs() < 1e-6, "{e:?}");
@@ -255,7 +253,10 @@ mod tests {
     #[test]
     fn config_defaults_are_minilm() {
         let c = BertConfig::minilm_l6();
-        assert_eq!((c.vocab_size, c.hidden_size, c.num_layers, c.num_heads, c.intermediate_size), (30522, 384, 6, 12, 1536));
+        assert_eq!(
+            (c.vocab_size, c.hidden_size, c.num_layers, c.num_heads, c.intermediate_size),
+            (30522, 384, 6, 12, 1536)
+        );
         assert_eq!(c.layer_norm_eps, 1e-12);
     }
 }

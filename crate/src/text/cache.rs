@@ -112,7 +112,15 @@ impl FeatureCache {
             CacheDType::F32 => Store::F32(features),
             CacheDType::F16 => Store::F16(features.iter().map(|&x| f16::from_f32(x)).collect()),
         };
-        Ok(FeatureCache { hidden: h, weights_sha256: encoder.weights_sha256().to_string(), captions: distinct, index, offsets, ids, store })
+        Ok(FeatureCache {
+            hidden: h,
+            weights_sha256: encoder.weights_sha256().to_string(),
+            captions: distinct,
+            index,
+            offsets,
+            ids,
+            store,
+        })
     }
 
     /// Number of distinct captions.
@@ -210,7 +218,12 @@ impl FeatureCache {
         let tensors = [
             TensorOut { name: "features".into(), dtype, shape: vec![t, self.hidden], data: Cow::Owned(features) },
             TensorOut { name: "ids".into(), dtype: "I32", shape: vec![t], data: Cow::Owned(ids) },
-            TensorOut { name: "offsets".into(), dtype: "I64", shape: vec![self.offsets.len()], data: Cow::Owned(offsets) },
+            TensorOut {
+                name: "offsets".into(),
+                dtype: "I64",
+                shape: vec![self.offsets.len()],
+                data: Cow::Owned(offsets),
+            },
         ];
         let meta = BTreeMap::from([
             ("kind".to_string(), KIND.to_string()),

@@ -80,7 +80,10 @@ impl TextEncoder {
         let read = |name: &str| {
             let p = dir.join(name);
             std::fs::read(&p).map_err(|e| {
-                TextError::Io(format!("{}: {e}; run scripts/text-encoder/setup.sh to fetch the text encoder", p.display()))
+                TextError::Io(format!(
+                    "{}: {e}; run scripts/text-encoder/setup.sh to fetch the text encoder",
+                    p.display()
+                ))
             })
         };
         if dir.join(MANIFEST_FILE).exists() {

@@ -100,7 +100,8 @@ fn parse_entry(name: &str, entry: &Value) -> Result<TensorInfo, TextError> {
     let field = |k: &str| entry.get(k).ok_or_else(|| bad(format!("tensor '{name}': header has no '{k}'")));
     let dtype = field("dtype")?.as_str().unwrap_or_default().to_string();
     let size = dtype_size(&dtype).ok_or_else(|| bad(format!("tensor '{name}': unsupported dtype '{dtype}'")))?;
-    let nums = |v: &Value| -> Option<Vec<usize>> { v.as_array()?.iter().map(|x| x.as_u64().map(|x| x as usize)).collect() };
+    let nums =
+        |v: &Value| -> Option<Vec<usize>> { v.as_array()?.iter().map(|x| x.as_u64().map(|x| x as usize)).collect() };
     let shape = nums(field("shape")?).ok_or_else(|| bad(format!("tensor '{name}': bad shape")))?;
     let offsets = nums(field("data_offsets")?).filter(|o| o.len() == 2 && o[0] <= o[1]);
     let offsets = offsets.ok_or_else(|| bad(format!("tensor '{name}': bad data_offsets")))?;

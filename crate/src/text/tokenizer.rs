@@ -71,10 +71,13 @@ impl std::fmt::Debug for TextTokenizer {
 impl TextTokenizer {
     /// Loads a tokenizer.json (the bytes: no file access, so it works in the browser).
     pub fn from_bytes(json: &[u8]) -> Result<Self, TextError> {
-        let mut inner = Tokenizer::from_bytes(json).map_err(|e| TextError::Tokenizer(format!("bad tokenizer.json: {e}")))?;
+        let mut inner =
+            Tokenizer::from_bytes(json).map_err(|e| TextError::Tokenizer(format!("bad tokenizer.json: {e}")))?;
         inner.with_padding(None);
         inner.with_truncation(None).map_err(|e| TextError::Tokenizer(e.to_string()))?;
-        let id = |t: &str| inner.token_to_id(t).ok_or_else(|| TextError::Tokenizer(format!("tokenizer.json has no {t} token")));
+        let id = |t: &str| {
+            inner.token_to_id(t).ok_or_else(|| TextError::Tokenizer(format!("tokenizer.json has no {t} token")))
+        };
         let (cls, sep) = (id("[CLS]")?, id("[SEP]")?);
         Ok(TextTokenizer { inner, cls, sep })
     }
@@ -146,10 +149,7 @@ impl TextTokenizer {
                 *s = (s.0.min(a), s.1.max(b));
             }
         }
-        let words = spans
-            .iter()
-            .map(|&(a, b)| text.get(a..b).unwrap_or("").to_string())
-            .collect();
+        let words = spans.iter().map(|&(a, b)| text.get(a..b).unwrap_or("").to_string()).collect();
         Ok(Tokens {
             text: text.to_string(),
             attention_mask: vec![1; ids.len()],

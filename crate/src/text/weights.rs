@@ -13,8 +13,10 @@ use std::borrow::Cow;
 use std::collections::BTreeMap;
 
 use burn::module::Module;
-use burn_store::{FloatCastAdapter, KeyRemapper, ModuleAdapter, ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
 use burn::tensor::{DType, Device};
+use burn_store::{
+    FloatCastAdapter, KeyRemapper, ModuleAdapter, ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore,
+};
 use half::f16;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -103,7 +105,9 @@ fn check(st: &SafeTensors<'_>, config: &BertConfig) -> Result<(), TextError> {
     }
     let known: std::collections::HashSet<&str> = expected.iter().map(|(n, _)| n.as_str()).collect();
     if let Some(extra) = st.tensors.keys().find(|n| !known.contains(n.as_str()) && !is_unused(n)) {
-        return Err(TextError::Weights(format!("unexpected tensor '{extra}': the file does not match the encoder config")));
+        return Err(TextError::Weights(format!(
+            "unexpected tensor '{extra}': the file does not match the encoder config"
+        )));
     }
     Ok(())
 }
@@ -167,7 +171,10 @@ impl FileEntry {
         }
         let found = sha256_hex(bytes);
         if found != self.sha256 {
-            return Err(TextError::Checksum(format!("{}: SHA-256 {found}, the manifest says {}", self.file, self.sha256)));
+            return Err(TextError::Checksum(format!(
+                "{}: SHA-256 {found}, the manifest says {}",
+                self.file, self.sha256
+            )));
         }
         Ok(())
     }
@@ -262,7 +269,8 @@ pub fn convert_weights_bytes(weights_f32: &[u8], tokenizer_json: &[u8]) -> Resul
 pub fn convert_weights(src_dir: &std::path::Path, out_dir: &std::path::Path) -> Result<Manifest, TextError> {
     let read = |name: &str| {
         let p = src_dir.join(name);
-        std::fs::read(&p).map_err(|e| TextError::Io(format!("{}: {e} (run scripts/text-encoder/setup.sh)", p.display())))
+        std::fs::read(&p)
+            .map_err(|e| TextError::Io(format!("{}: {e} (run scripts/text-encoder/setup.sh)", p.display())))
     };
     let (weights, tokenizer) = (read(WEIGHTS_F32_FILE)?, read(TOKENIZER_FILE)?);
     let (f16_bytes, manifest) = convert_weights_bytes(&weights, &tokenizer)?;

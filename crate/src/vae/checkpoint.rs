@@ -57,7 +57,7 @@ pub struct TrainState {
     /// The training configuration of the run, as JSON (for the record).
     pub train_config: serde_json::Value,
     pub best_mpjpe_mm: Option<f64>,
-    /// Training time so far, over all sessions.
+    /// Training time so far, over the first run and every resume.
     pub elapsed_s: f64,
 }
 

@@ -2,10 +2,10 @@
 //! `models/vae/encdec.py`) and the per-body-part latent head (`MultiLinear`
 //! of `models/skeleton/linear.py`).
 
+use crate::nn::gelu;
 use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
-use crate::nn::gelu;
 
 use crate::motion::joint_split::joint_indices;
 use crate::skeleton::Skeleton;

@@ -71,7 +71,14 @@ impl LossValues {
     }
 
     pub fn scaled(&self, s: f32) -> LossValues {
-        LossValues { total: self.total * s, recon: self.recon * s, pos: self.pos * s, vel: self.vel * s, kl: self.kl * s, heading: self.heading * s }
+        LossValues {
+            total: self.total * s,
+            recon: self.recon * s,
+            pos: self.pos * s,
+            vel: self.vel * s,
+            kl: self.kl * s,
+            heading: self.heading * s,
+        }
     }
 }
 
@@ -79,7 +86,14 @@ impl VaeLoss {
     /// Reads the six scalars back from the device in one go.
     pub fn values(&self) -> LossValues {
         let all = Tensor::cat(
-            vec![self.total.clone(), self.recon.clone(), self.pos.clone(), self.vel.clone(), self.kl.clone(), self.heading.clone()],
+            vec![
+                self.total.clone(),
+                self.recon.clone(),
+                self.pos.clone(),
+                self.vel.clone(),
+                self.kl.clone(),
+                self.heading.clone(),
+            ],
             0,
         );
         let v: Vec<f32> = all.into_data().try_into_vec_as::<f32>().unwrap_or_default();
@@ -113,7 +127,11 @@ pub fn vae_loss(out: &VaeOutput, x: Tensor<3>, weights: &LossWeights, joints: us
     let vel = smooth_l1(slice(out.recon.clone(), layout.vel()), slice(x.clone(), layout.vel()));
     let heading = heading_drift(slice(out.recon.clone(), 0..1), slice(x, 0..1));
     let kl = kl_divergence(out.mu.clone(), out.logvar.clone());
-    let total = recon.clone() + pos.clone() * weights.pos + vel.clone() * weights.vel + kl.clone() * weights.kl + heading.clone() * weights.heading;
+    let total = recon.clone()
+        + pos.clone() * weights.pos
+        + vel.clone() * weights.vel
+        + kl.clone() * weights.kl
+        + heading.clone() * weights.heading;
     VaeLoss { total, recon, pos, vel, kl, heading }
 }
 
@@ -147,7 +165,10 @@ mod tests {
         let want = (1..=8).map(|t| 0.5 * (0.1 * t as f64).powi(2)).sum::<f64>() / 8.0;
         assert_close(&to_vec(heading_drift(x.clone() + 0.1, x.clone())), &[want as f32], 1e-6);
         // Alternating ±0.1 cancels in the sum: at most 0.1 off at any frame, four times smaller.
-        let alt = Tensor::<3>::from_data(TensorData::new((0..8).map(|t| if t % 2 == 0 { 0.1f32 } else { -0.1 }).collect::<Vec<_>>(), [1, 8, 1]), &dev);
+        let alt = Tensor::<3>::from_data(
+            TensorData::new((0..8).map(|t| if t % 2 == 0 { 0.1f32 } else { -0.1 }).collect::<Vec<_>>(), [1, 8, 1]),
+            &dev,
+        );
         let noise = to_vec(heading_drift(alt, x))[0];
         assert!(noise < 0.25 * want as f32, "{noise} against {want}");
     }

@@ -288,7 +288,7 @@ pub fn train_on(
     let resumed_from = (state.step > 0).then_some(state.step);
     state.train_config = cfg_json;
     let mut rng = state.rng.restore()?;
-    // Dropout masks come from the backend's generator, which cannot be saved: reseed it per session.
+    // Dropout masks come from the backend's generator, which cannot be saved: reseed it per run.
     device.seed(cfg.seed ^ (state.step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
 
     let mut log = OpenOptions::new()
@@ -297,7 +297,7 @@ pub fn train_on(
         .open(out_dir.join("log.jsonl"))
         .map_err(|e| format!("{}: {e}", out_dir.display()))?;
     let weights_path = out_dir.join("vae.bin");
-    let session = Instant::now();
+    let started = Instant::now();
     let elapsed_before = state.elapsed_s;
     let mut last_ckpt = Instant::now();
     let (mut sum, mut n_sum, mut t_log) = (LossValues::default(), 0usize, Instant::now());
@@ -348,7 +348,7 @@ pub fn train_on(
         }
         if done || last_ckpt.elapsed().as_secs_f64() >= cfg.checkpoint_minutes * 60.0 {
             state.rng = RngState::of(&rng);
-            state.elapsed_s = elapsed_before + session.elapsed().as_secs_f64();
+            state.elapsed_s = elapsed_before + started.elapsed().as_secs_f64();
             checkpoint::save(out_dir, &model, &optim, &state)?;
             model.valid().save_weights(&weights_path).map_err(|e| e.to_string())?;
             last_ckpt = Instant::now();
@@ -368,7 +368,7 @@ pub fn train_on(
         best_mpjpe_mm: state.best_mpjpe_mm,
         skipped_train_clips: skipped_train,
         skipped_val_clips: skipped_val,
-        elapsed_s: elapsed_before + session.elapsed().as_secs_f64(),
+        elapsed_s: elapsed_before + started.elapsed().as_secs_f64(),
         weights: weights_path,
     })
 }

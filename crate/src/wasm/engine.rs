@@ -16,7 +16,10 @@ pub trait Ticker {
 
 /// A host vector of a tensor, read asynchronously.
 async fn read<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, SaladError> {
-    let data = t.into_data_async().await.map_err(|e| SaladError::Argument(format!("reading a result from the device failed: {e:?}")))?;
+    let data = t
+        .into_data_async()
+        .await
+        .map_err(|e| SaladError::Argument(format!("reading a result from the device failed: {e:?}")))?;
     data.convert::<f32>().try_into_vec::<f32>().map_err(|e| SaladError::Argument(format!("{e:?}")))
 }
 
@@ -30,7 +33,12 @@ async fn finish(s: &Salad, l: Latents, foot_lock: bool) -> Result<Motion, SaladE
 }
 
 /// `Salad::run` with a tick (and a yield) after every step.
-async fn run(s: &Salad, mut job: impl Job, foot_lock: bool, ticker: &mut impl Ticker) -> Result<Vec<Motion>, SaladError> {
+async fn run(
+    s: &Salad,
+    mut job: impl Job,
+    foot_lock: bool,
+    ticker: &mut impl Ticker,
+) -> Result<Vec<Motion>, SaladError> {
     while job.done() < job.total() {
         job.step(s);
         ticker.tick(job.done(), job.total()).await?;
@@ -43,13 +51,23 @@ async fn run(s: &Salad, mut job: impl Job, foot_lock: bool, ticker: &mut impl Ti
 }
 
 /// `Salad::generate`, asynchronously, with the foot lock on or off.
-pub async fn generate(s: &Salad, r: &GenerateRequest, foot_lock: bool, ticker: &mut impl Ticker) -> Result<Motion, SaladError> {
+pub async fn generate(
+    s: &Salad,
+    r: &GenerateRequest,
+    foot_lock: bool,
+    ticker: &mut impl Ticker,
+) -> Result<Motion, SaladError> {
     let job = s.start_generate(r)?;
     Ok(run(s, job, foot_lock, ticker).await?.remove(0))
 }
 
 /// `Salad::edit`, asynchronously: the source motion and its edit.
-pub async fn edit(s: &Salad, r: &EditRequest, foot_lock: bool, ticker: &mut impl Ticker) -> Result<(Motion, Motion), SaladError> {
+pub async fn edit(
+    s: &Salad,
+    r: &EditRequest,
+    foot_lock: bool,
+    ticker: &mut impl Ticker,
+) -> Result<(Motion, Motion), SaladError> {
     let job = s.start_edit(r)?;
     let mut out = run(s, job, foot_lock, ticker).await?.into_iter();
     Ok((out.next().expect("source"), out.next().expect("edit")))

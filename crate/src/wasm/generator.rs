@@ -87,7 +87,10 @@ fn parse<T: for<'de> Deserialize<'de>>(v: JsValue, what: &str) -> Result<T, JsVa
     };
     for k in js_sys::Object::keys(v.unchecked_ref::<js_sys::Object>()).iter().filter_map(|k| k.as_string()) {
         if !allowed.contains(&k.as_str()) {
-            return Err(js_error(format!("bad {what} request: unknown field `{k}`, expected one of {}", allowed.join(", "))));
+            return Err(js_error(format!(
+                "bad {what} request: unknown field `{k}`, expected one of {}",
+                allowed.join(", ")
+            )));
         }
     }
     // serde's messages do not name the field of a bad number: check the counts first.
@@ -97,7 +100,10 @@ fn parse<T: for<'de> Deserialize<'de>>(v: JsValue, what: &str) -> Result<T, JsVa
             continue;
         }
         let Some(n) = x.as_f64() else {
-            return Err(js_error(format!("{k} must be a number, got {}", x.as_string().map(|s| format!("{s:?}")).unwrap_or_else(|| format!("{x:?}")))));
+            return Err(js_error(format!(
+                "{k} must be a number, got {}",
+                x.as_string().map(|s| format!("{s:?}")).unwrap_or_else(|| format!("{x:?}"))
+            )));
         };
         if k != "guidance" && (n < 0.0 || n.fract() != 0.0 || !n.is_finite()) {
             return Err(js_error(format!("{k} must be a whole number of at least 0, got {n}")));
@@ -131,9 +137,12 @@ async fn webgpu() -> Result<Device, String> {
     if gpu.is_undefined() || gpu.is_null() {
         return Err("this browser has no WebGPU (navigator.gpu is missing)".into());
     }
-    let request = prop(&gpu, "requestAdapter").dyn_into::<Function>().map_err(|_| "navigator.gpu.requestAdapter is missing".to_string())?;
+    let request = prop(&gpu, "requestAdapter")
+        .dyn_into::<Function>()
+        .map_err(|_| "navigator.gpu.requestAdapter is missing".to_string())?;
     let promise = request.call0(&gpu).map_err(|e| format!("requestAdapter failed: {e:?}"))?;
-    let adapter = JsFuture::from(js_sys::Promise::from(promise)).await.map_err(|e| format!("requestAdapter failed: {e:?}"))?;
+    let adapter =
+        JsFuture::from(js_sys::Promise::from(promise)).await.map_err(|e| format!("requestAdapter failed: {e:?}"))?;
     if adapter.is_null() || adapter.is_undefined() {
         return Err("navigator.gpu gave no adapter (WebGPU is disabled or this GPU is not supported)".into());
     }
@@ -150,7 +159,9 @@ async fn choose(backend: &str, cpu: &str) -> Result<(Device, String, String), Js
         },
         "auto" => match webgpu().await {
             Ok(d) => Ok((d, "webgpu".into(), "WebGPU is available (navigator.gpu gave an adapter)".into())),
-            Err(why) => Ok((cpu_device(cpu)?, "cpu".into(), format!("running on the CPU (burn {cpu} backend) because {why}"))),
+            Err(why) => {
+                Ok((cpu_device(cpu)?, "cpu".into(), format!("running on the CPU (burn {cpu} backend) because {why}")))
+            }
         },
         b => Err(js_error(format!("backend must be \"auto\", \"webgpu\" or \"cpu\", not \"{b}\""))),
     }
@@ -193,7 +204,11 @@ fn report(cb: &Option<Function>, fields: &[(&str, JsValue)]) {
 /// Bundle files from a `Map` or a plain object of name → Uint8Array / ArrayBuffer.
 fn files_from_js(files: &JsValue) -> Result<BTreeMap<String, Vec<u8>>, JsValue> {
     let entries: Array = if let Some(m) = files.dyn_ref::<js_sys::Map>() {
-        js_sys::try_iter(m).ok().flatten().map(|it| it.filter_map(Result::ok).collect::<Array>()).unwrap_or_else(Array::new)
+        js_sys::try_iter(m)
+            .ok()
+            .flatten()
+            .map(|it| it.filter_map(Result::ok).collect::<Array>())
+            .unwrap_or_else(Array::new)
     } else if files.is_object() {
         Object::entries(files.unchecked_ref())
     } else {
@@ -218,10 +233,13 @@ fn files_from_js(files: &JsValue) -> Result<BTreeMap<String, Vec<u8>>, JsValue> 
 
 /// GET `url` with the browser's cache; the body as bytes, streamed with progress.
 async fn fetch_bytes(url: &str, mut on_chunk: impl FnMut(usize)) -> Result<Vec<u8>, String> {
-    let fetch = global_get("fetch").dyn_into::<Function>().map_err(|_| "this environment has no fetch()".to_string())?;
-    let resp = JsFuture::from(js_sys::Promise::from(fetch.call1(&JsValue::NULL, &JsValue::from_str(url)).map_err(|e| format!("{e:?}"))?))
-        .await
-        .map_err(|e| format!("could not download {url}: {}", describe(&e)))?;
+    let fetch =
+        global_get("fetch").dyn_into::<Function>().map_err(|_| "this environment has no fetch()".to_string())?;
+    let resp = JsFuture::from(js_sys::Promise::from(
+        fetch.call1(&JsValue::NULL, &JsValue::from_str(url)).map_err(|e| format!("{e:?}"))?,
+    ))
+    .await
+    .map_err(|e| format!("could not download {url}: {}", describe(&e)))?;
     if !prop(&resp, "ok").as_bool().unwrap_or(false) {
         let status = prop(&resp, "status").as_f64().unwrap_or(0.0);
         return Err(format!("could not download {url}: the server answered {status}"));
@@ -248,7 +266,9 @@ async fn fetch_bytes(url: &str, mut on_chunk: impl FnMut(usize)) -> Result<Vec<u
         Ok(out)
     } else {
         let ab = prop(&resp, "arrayBuffer").dyn_into::<Function>().map_err(|_| "bad response".to_string())?;
-        let buf = JsFuture::from(js_sys::Promise::from(ab.call0(&resp).map_err(|e| describe(&e))?)).await.map_err(|e| describe(&e))?;
+        let buf = JsFuture::from(js_sys::Promise::from(ab.call0(&resp).map_err(|e| describe(&e))?))
+            .await
+            .map_err(|e| describe(&e))?;
         let bytes = Uint8Array::new(&buf).to_vec();
         on_chunk(bytes.len());
         Ok(bytes)
@@ -256,7 +276,10 @@ async fn fetch_bytes(url: &str, mut on_chunk: impl FnMut(usize)) -> Result<Vec<u
 }
 
 fn describe(e: &JsValue) -> String {
-    e.dyn_ref::<js_sys::Error>().map(|e| String::from(e.message())).or_else(|| e.as_string()).unwrap_or_else(|| format!("{e:?}"))
+    e.dyn_ref::<js_sys::Error>()
+        .map(|e| String::from(e.message()))
+        .or_else(|| e.as_string())
+        .unwrap_or_else(|| format!("{e:?}"))
 }
 
 struct Inner {
@@ -313,14 +336,16 @@ fn progress_fn(v: JsValue) -> Result<Option<Function>, JsValue> {
     if v.is_undefined() || v.is_null() {
         return Ok(None);
     }
-    v.dyn_into::<Function>().map(Some).map_err(|_| js_error("the progress callback must be a function (done, total) => boolean | void"))
+    v.dyn_into::<Function>()
+        .map(Some)
+        .map_err(|_| js_error("the progress callback must be a function (done, total) => boolean | void"))
 }
 
 #[wasm_bindgen(typescript_custom_section)]
 const TS_TYPES: &'static str = r#"
 export interface GenerateRequest { prompt: string; frames: number; steps?: number; guidance?: number; seed?: number; foot_lock?: boolean; }
 export type Edit =
-  | { kind: "word_swap"; target: string; source_fraction: number }
+  | { kind: "word_swap"; target: string; source_fraction?: number }
   | { kind: "refine"; target: string }
   | { kind: "reweight"; word: string; scale: number }
   | { kind: "mirror"; mode: "lower" | "upper" | "all" };
@@ -346,7 +371,16 @@ impl Generator {
         yield_now().await;
         let salad = Salad::from_files(&files, &device).map_err(salad_error)?;
         let webgpu = backend == "webgpu";
-        Ok(Generator { inner: Rc::new(Inner { salad, backend, reason, webgpu, busy: Cell::new(false), cancel: Rc::new(Cell::new(false)) }) })
+        Ok(Generator {
+            inner: Rc::new(Inner {
+                salad,
+                backend,
+                reason,
+                webgpu,
+                busy: Cell::new(false),
+                cancel: Rc::new(Cell::new(false)),
+            }),
+        })
     }
 }
 
@@ -356,7 +390,10 @@ impl Generator {
     /// Options: `{ backend: "auto" | "webgpu" | "cpu", cpu: "ndarray" | "flex", onProgress }`.
     #[wasm_bindgen(js_name = fromFiles)]
     pub async fn from_files(
-        #[wasm_bindgen(unchecked_param_type = "Map<string, Uint8Array | ArrayBuffer> | Record<string, Uint8Array | ArrayBuffer>")] files: JsValue,
+        #[wasm_bindgen(
+            unchecked_param_type = "Map<string, Uint8Array | ArrayBuffer> | Record<string, Uint8Array | ArrayBuffer>"
+        )]
+        files: JsValue,
         #[wasm_bindgen(unchecked_param_type = "GeneratorOptions | undefined")] options: JsValue,
     ) -> Result<Generator, JsValue> {
         let o = self::options(&options)?;
@@ -368,7 +405,10 @@ impl Generator {
     /// `"model/"`); files go through the browser's HTTP cache.
     /// `onProgress` receives `{ phase: "download", file, loaded, total }`, then `{ phase: "build" }`.
     #[wasm_bindgen(js_name = fromUrl)]
-    pub async fn from_url(base_url: String, #[wasm_bindgen(unchecked_param_type = "GeneratorOptions | undefined")] options: JsValue) -> Result<Generator, JsValue> {
+    pub async fn from_url(
+        base_url: String,
+        #[wasm_bindgen(unchecked_param_type = "GeneratorOptions | undefined")] options: JsValue,
+    ) -> Result<Generator, JsValue> {
         let o = self::options(&options)?;
         let base = if base_url.is_empty() || base_url.ends_with('/') { base_url } else { format!("{base_url}/") };
         let manifest_bytes = fetch_bytes(&format!("{base}{BUNDLE_MANIFEST}"), |_| {}).await.map_err(js_error)?;
@@ -381,7 +421,15 @@ impl Generator {
             let cb = &o.on_progress;
             let bytes = fetch_bytes(&format!("{base}{n}"), |k| {
                 loaded.set(loaded.get() + k as u64);
-                report(cb, &[("phase", "download".into()), ("file", n.into()), ("loaded", (loaded.get() as f64).into()), ("total", (total as f64).into())]);
+                report(
+                    cb,
+                    &[
+                        ("phase", "download".into()),
+                        ("file", n.into()),
+                        ("loaded", (loaded.get() as f64).into()),
+                        ("total", (total as f64).into()),
+                    ],
+                );
             })
             .await
             .map_err(js_error)?;
@@ -431,7 +479,13 @@ impl Generator {
             let r: JsGenerate = parse(request, "generate")?;
             let cb = progress_fn(on_progress)?;
             let busy = start(&inner)?;
-            let req = GenerateRequest { prompt: r.prompt, frames: r.frames, steps: r.steps, guidance: r.guidance, seed: r.seed };
+            let req = GenerateRequest {
+                prompt: r.prompt,
+                frames: r.frames,
+                steps: r.steps,
+                guidance: r.guidance,
+                seed: r.seed,
+            };
             let mut ticker = JsTicker { cb, cancel: inner.cancel.clone() };
             let _ = inner.webgpu;
             let lock = r.foot_lock.unwrap_or(inner.salad.foot_lock);
@@ -457,7 +511,13 @@ impl Generator {
             let cb = progress_fn(on_progress)?;
             let busy = start(&inner)?;
             let req = EditRequest {
-                source: GenerateRequest { prompt: r.prompt, frames: r.frames, steps: r.steps, guidance: r.guidance, seed: r.seed },
+                source: GenerateRequest {
+                    prompt: r.prompt,
+                    frames: r.frames,
+                    steps: r.steps,
+                    guidance: r.guidance,
+                    seed: r.seed,
+                },
                 edit: r.edit,
                 self_attn_fraction: r.self_attn_fraction,
             };

@@ -45,7 +45,10 @@ fn field(o: &JsValue, k: &str) -> Result<JsValue, JsValue> {
 }
 
 fn number(o: &JsValue, k: &str) -> Result<f64, JsValue> {
-    field(o, k)?.as_f64().filter(|v| v.is_finite()).ok_or_else(|| js_error(format!("the motion's \"{k}\" is not a number")))
+    field(o, k)?
+        .as_f64()
+        .filter(|v| v.is_finite())
+        .ok_or_else(|| js_error(format!("the motion's \"{k}\" is not a number")))
 }
 
 fn floats(o: &JsValue, k: &str) -> Result<Vec<f32>, JsValue> {
@@ -54,7 +57,12 @@ fn floats(o: &JsValue, k: &str) -> Result<Vec<f32>, JsValue> {
         return Ok(a.to_vec());
     }
     if let Some(a) = v.dyn_ref::<Array>() {
-        return a.iter().map(|x| x.as_f64().map(|f| f as f32).ok_or_else(|| js_error(format!("the motion's \"{k}\" holds a non-number")))).collect();
+        return a
+            .iter()
+            .map(|x| {
+                x.as_f64().map(|f| f as f32).ok_or_else(|| js_error(format!("the motion's \"{k}\" holds a non-number")))
+            })
+            .collect();
     }
     Err(js_error(format!("the motion's \"{k}\" is not a Float32Array")))
 }
@@ -78,7 +86,11 @@ pub fn motion_from_js(o: &JsValue) -> Result<Motion, JsValue> {
     }
     let joints = floats(o, "joints")?;
     if joints.len() != frames * 66 {
-        return Err(js_error(format!("the motion has {} joint values, expected frames × 22 × 3 = {}", joints.len(), frames * 66)));
+        return Err(js_error(format!(
+            "the motion has {} joint values, expected frames × 22 × 3 = {}",
+            joints.len(),
+            frames * 66
+        )));
     }
     let features = match field(o, "features") {
         Ok(_) => floats(o, "features")?,
@@ -112,7 +124,10 @@ pub fn to_json(#[wasm_bindgen(unchecked_param_type = "Motion")] motion: &JsValue
 /// The motion as `.npy` bytes: `"features"` (frames × 263, HumanML3D's
 /// new_joint_vecs; the default) or `"joints"` (frames × 22 × 3).
 #[wasm_bindgen(js_name = toNpy)]
-pub fn to_npy(#[wasm_bindgen(unchecked_param_type = "Motion")] motion: &JsValue, what: Option<String>) -> Result<Uint8Array, JsValue> {
+pub fn to_npy(
+    #[wasm_bindgen(unchecked_param_type = "Motion")] motion: &JsValue,
+    what: Option<String>,
+) -> Result<Uint8Array, JsValue> {
     let m = motion_from_js(motion)?;
     let bytes = match what.as_deref().unwrap_or("features") {
         "features" => {

@@ -1,7 +1,9 @@
 //! Dataset commands: build, render strips, export BVH.
 
+use super::choices::ViewArg;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use salad::data::captions::CaptionParts;
 use salad::data::{builder, npy, sources};
 use salad::motion::features::Features;
 use salad::motion::recover_from_ric;
@@ -11,7 +13,7 @@ use std::path::PathBuf;
 
 #[derive(Args)]
 pub struct BuildArgs {
-    /// The shared data folder (with bandai-namco/ and cmu/).
+    /// The shared data folder (with bandai-namco/, cmu/ and hdm05/).
     #[arg(long, default_value = "../shared/data")]
     pub shared: PathBuf,
     /// Output dataset folder.
@@ -23,6 +25,9 @@ pub struct BuildArgs {
     /// At most this many takes (after --only).
     #[arg(long)]
     pub limit: Option<usize>,
+    /// Caption sentence parts to use instead of the shipped crate/data/captions.toml.
+    #[arg(long)]
+    pub captions: Option<PathBuf>,
 }
 
 pub fn build(a: BuildArgs) -> Result<(), String> {
@@ -38,7 +43,15 @@ pub fn build(a: BuildArgs) -> Result<(), String> {
     }
     let bar = ProgressBar::new(clips.len() as u64);
     bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed}<{eta}]").unwrap());
-    let summary = builder::build(&clips, &a.out, |i, _, name| {
+    let custom = match &a.captions {
+        Some(p) => Some(
+            CaptionParts::from_toml(&std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?)
+                .map_err(|e| format!("{}: {e}", p.display()))?,
+        ),
+        None => None,
+    };
+    let parts = custom.as_ref().unwrap_or_else(|| CaptionParts::builtin());
+    let summary = builder::build(&clips, &a.out, parts, |i, _, name| {
         bar.set_position(i as u64);
         bar.set_message(name.to_string());
     })?;
@@ -62,9 +75,8 @@ pub struct StripArgs {
     /// Frames shown per row.
     #[arg(long, default_value_t = 8)]
     pub panels: usize,
-    /// side, front or three-quarter.
-    #[arg(long, default_value = "side")]
-    pub view: String,
+    #[arg(long, value_enum, default_value_t = ViewArg::Side)]
+    pub view: ViewArg,
     #[arg(long, default_value = "strip.png")]
     pub out: PathBuf,
 }
@@ -76,11 +88,10 @@ fn load_joints(dataset: &std::path::Path, name: &str) -> Result<Vec<Vec<[f64; 3]
 }
 
 pub fn strip(a: StripArgs) -> Result<(), String> {
-    let view = match a.view.as_str() {
-        "side" => View::Side,
-        "front" => View::Front,
-        "three-quarter" => View::ThreeQuarter,
-        v => return Err(format!("unknown view {v:?}: use side, front or three-quarter")),
+    let view = match a.view {
+        ViewArg::Side => View::Side,
+        ViewArg::Front => View::Front,
+        ViewArg::ThreeQuarter => View::ThreeQuarter,
     };
     let mut motions = Vec::new();
     for name in &a.clips {
@@ -90,6 +101,7 @@ pub fn strip(a: StripArgs) -> Result<(), String> {
         let clip = sources::SourceClip {
             take: path.display().to_string(),
             path: path.clone(),
+            asf: None,
             fps: None,
             label: sources::ClipLabel::Cmu { description: String::new(), sentences: vec![] },
             trim_end: 0.0,

@@ -1,6 +1,7 @@
 //! `eval-vae` (the VAE's reconstructions) and `eval-physics` (foot skating,
 //! penetration, jitter of real and generated motion).
 
+use super::choices::Split;
 use clap::Args;
 use salad::data::loader::load_split;
 use salad::evaluation::metrics::fid;
@@ -17,8 +18,8 @@ pub struct PhysicsArgs {
     #[arg(long, default_value = "data/mocap")]
     pub dataset: PathBuf,
     /// train, val or test.
-    #[arg(long, default_value = "test")]
-    pub split: String,
+    #[arg(long, value_enum, default_value_t = Split::Test)]
+    pub split: Split,
     /// Also generate a motion for each clip's first caption and length with this bundle.
     #[arg(long)]
     pub model: Option<PathBuf>,
@@ -40,7 +41,7 @@ fn row(name: &str, s: &PhysicsStats) -> String {
 }
 
 pub fn physics_cmd(a: PhysicsArgs) -> Result<(), String> {
-    let set = load_split(&a.dataset, &a.split, 1)?;
+    let set = load_split(&a.dataset, a.split.as_str(), 1)?;
     let clips: Vec<_> = set.clips.iter().take(a.max_clips).collect();
     let fps = 20.0;
     let stats = |f: &Features| physics(&recover_from_ric(f, 22), &HUMANML3D, fps);
@@ -54,7 +55,7 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), String> {
         row(&format!("real {} ({} clips)", a.split, clips.len()), &real),
         row(&format!("real {}, foot lock", a.split), &real_locked),
     ];
-    let mut json = serde_json::json!({ "split": a.split, "clips": clips.len(), "real": real, "real_foot_lock": real_locked });
+    let mut json = serde_json::json!({ "split": a.split.as_str(), "clips": clips.len(), "real": real, "real_foot_lock": real_locked });
     if let Some(dir) = &a.model {
         let mut s = Salad::load_dir(dir, &burn::tensor::Device::flex()).map_err(|e| e.to_string())?;
         // Both rows from the same generations: raw, and with the foot lock applied here.
@@ -76,7 +77,16 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), String> {
         // contact frames, all of them fast, weigh as much as a long walk.
         let mut worst: Vec<usize> = (0..locked.len()).collect();
         worst.sort_by(|&x, &y| locked[y].skating_m_s.total_cmp(&locked[x].skating_m_s));
-        let listed: Vec<String> = worst.iter().take(8).map(|&i| format!("{} {:.2} m/s (contact ratio {:.2}; real {:.2})", clips[i].name, locked[i].skating_m_s, locked[i].contact_ratio, real_each[i].skating_m_s)).collect();
+        let listed: Vec<String> = worst
+            .iter()
+            .take(8)
+            .map(|&i| {
+                format!(
+                    "{} {:.2} m/s (contact ratio {:.2}; real {:.2})",
+                    clips[i].name, locked[i].skating_m_s, locked[i].contact_ratio, real_each[i].skating_m_s
+                )
+            })
+            .collect();
         println!("most skating with the foot lock: {}", listed.join(", "));
         let (g, l) = (mean(&gen), mean(&locked));
         table.push(row(&format!("generated ({})", dir.display()), &g));
@@ -99,8 +109,8 @@ pub struct EvalVaeArgs {
     #[arg(long, default_value = "runs/vae-web/vae_best.bin")]
     pub vae: PathBuf,
     /// train, val or test.
-    #[arg(long, default_value = "test")]
-    pub split: String,
+    #[arg(long, value_enum, default_value_t = Split::Test)]
+    pub split: Split,
     /// The evaluator whose motion codes give the reconstruction FID; "none" skips it.
     #[arg(long, default_value = "weights/evaluator.bin")]
     pub evaluator: PathBuf,
@@ -119,15 +129,19 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
     let evaluator = match a.evaluator.as_os_str() == "none" {
         true => None,
         false => {
-            let bytes = std::fs::read(&a.evaluator).map_err(|e| format!("{}: {e} (train one: salad train-evaluator; or --evaluator none)", a.evaluator.display()))?;
+            let bytes = std::fs::read(&a.evaluator).map_err(|e| {
+                format!("{}: {e} (train one: salad train-evaluator; or --evaluator none)", a.evaluator.display())
+            })?;
             Some(Evaluator::load_bytes(&bytes, &device)?)
         }
     };
-    let data = load_split(&a.dataset, &a.split, 4)?;
+    let data = load_split(&a.dataset, a.split.as_str(), 4)?;
     let clips: Vec<&salad::motion::Features> = data.clips.iter().map(|c| &c.features).collect();
     // Each clip is reconstructed once; MPJPE weights every pose equally (as `vae::validate`).
-    let recon: Vec<salad::motion::Features> =
-        clips.iter().map(|c| salad::vae::reconstruct(&vae, c, &data.normalizer).map_err(|e| e.to_string())).collect::<Result<_, _>>()?;
+    let recon: Vec<salad::motion::Features> = clips
+        .iter()
+        .map(|c| salad::vae::reconstruct(&vae, c, &data.normalizer).map_err(|e| e.to_string()))
+        .collect::<Result<_, _>>()?;
     let (mut err, mut poses, mut local) = (0.0, 0, 0.0);
     // Per source (bn1, bn2, cmu; a mirror "M…" counts with its original) and per clip: where the error is.
     let (mut by_source, mut per_clip) = (std::collections::BTreeMap::<String, (f64, usize)>::new(), Vec::new());
@@ -148,17 +162,23 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
     }
     let mpjpe_mm = err / poses.max(1) as f64;
     println!("{} split: {} clips, {poses} frames, reconstruction MPJPE {mpjpe_mm:.2} mm", a.split, clips.len());
-    let by_source: std::collections::BTreeMap<String, f64> = by_source.into_iter().map(|(k, (e, p))| (k, e / p.max(1) as f64)).collect();
+    let by_source: std::collections::BTreeMap<String, f64> =
+        by_source.into_iter().map(|(k, (e, p))| (k, e / p.max(1) as f64)).collect();
     let mpjpe_real_root_mm = local / poses.max(1) as f64;
     println!("  with the real root trajectory and heading: {mpjpe_real_root_mm:.2} mm");
     println!("  by source: {}", by_source.iter().map(|(k, v)| format!("{k} {v:.1} mm")).collect::<Vec<_>>().join(", "));
     per_clip.sort_by(|x, y| y.0.total_cmp(&x.0));
     per_clip.truncate(10);
-    println!("  worst clips: {}", per_clip.iter().map(|(e, n)| format!("{n} {e:.0} mm")).collect::<Vec<_>>().join(", "));
-    let skating = |m: &[&salad::motion::Features]| mean(&m.iter().map(|f| physics(&recover_from_ric(f, 22), &HUMANML3D, 20.0)).collect::<Vec<_>>());
+    println!(
+        "  worst clips: {}",
+        per_clip.iter().map(|(e, n)| format!("{n} {e:.0} mm")).collect::<Vec<_>>().join(", ")
+    );
+    let skating = |m: &[&salad::motion::Features]| {
+        mean(&m.iter().map(|f| physics(&recover_from_ric(f, 22), &HUMANML3D, 20.0)).collect::<Vec<_>>())
+    };
     let (real_phys, recon_phys) = (skating(&clips), skating(&recon.iter().collect::<Vec<_>>()));
     println!("foot skating: real {:.3} m/s, reconstructed {:.3} m/s", real_phys.skating_m_s, recon_phys.skating_m_s);
-    let mut json = serde_json::json!({ "vae": a.vae.display().to_string(), "split": a.split, "clips": clips.len(), "mpjpe_mm": mpjpe_mm,
+    let mut json = serde_json::json!({ "vae": a.vae.display().to_string(), "split": a.split.as_str(), "clips": clips.len(), "mpjpe_mm": mpjpe_mm,
         "mpjpe_real_root_mm": mpjpe_real_root_mm, "mpjpe_mm_by_source": by_source, "worst_clips_mm": per_clip,
         "skating_real_m_s": real_phys.skating_m_s, "skating_reconstructed_m_s": recon_phys.skating_m_s });
     if let Some((e, ecfg)) = &evaluator {
@@ -170,7 +190,15 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
         }
         let codes = |fs: &[Vec<f32>]| embed_motions(e, &refs(fs), ecfg.feature_dim, &device);
         // Real clips cut to the reconstruction's length (whole latent frames).
-        let real_n: Vec<Vec<f32>> = long.iter().map(|&i| norm(&salad::motion::Features { dim: clips[i].dim, data: clips[i].data[..recon[i].data.len()].to_vec() })).collect();
+        let real_n: Vec<Vec<f32>> = long
+            .iter()
+            .map(|&i| {
+                norm(&salad::motion::Features {
+                    dim: clips[i].dim,
+                    data: clips[i].data[..recon[i].data.len()].to_vec(),
+                })
+            })
+            .collect();
         let rec_n: Vec<Vec<f32>> = long.iter().map(|&i| norm(&recon[i])).collect();
         let (real, rec) = (codes(&real_n), codes(&rec_n));
         let train = load_split(&a.dataset, "train", 40)?;
@@ -180,7 +208,13 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
         // The classifier's view: a VAE that smooths a wave into a raise loses the label
         // before the denoiser is involved, so this bounds the generated label accuracy.
         let labels = salad::data::loader::load_labels(&a.dataset)?;
-        let truth: Vec<Option<usize>> = long.iter().map(|&i| salad::data::loader::label_of(&labels, &data.clips[i].name).and_then(|l| ecfg.labels.iter().position(|k| k == l))).collect();
+        let truth: Vec<Option<usize>> = long
+            .iter()
+            .map(|&i| {
+                salad::data::loader::label_of(&labels, &data.clips[i].name)
+                    .and_then(|l| ecfg.labels.iter().position(|k| k == l))
+            })
+            .collect();
         let classify = |fs: &[Vec<f32>]| classify_motions(e, &refs(fs), ecfg.feature_dim, &device);
         let (real_pred, rec_pred) = (classify(&real_n), classify(&rec_n));
         // Per label: [clips, real right, reconstructed right].
@@ -194,7 +228,11 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
         let n = per_label.values().fold([0usize; 3], |a, c| [a[0] + c[0], a[1] + c[1], a[2] + c[2]]);
         let acc = |k: usize| n[k] as f64 / n[0].max(1) as f64;
         println!("label accuracy over {} labelled clips: real {:.3}, reconstructed {:.3}", n[0], acc(1), acc(2));
-        let lost: Vec<String> = per_label.iter().filter(|(_, c)| c[2] + 2 <= c[1]).map(|(l, c)| format!("{l} {}/{} -> {}/{}", c[1], c[0], c[2], c[0])).collect();
+        let lost: Vec<String> = per_label
+            .iter()
+            .filter(|(_, c)| c[2] + 2 <= c[1])
+            .map(|(l, c)| format!("{l} {}/{} -> {}/{}", c[1], c[0], c[2], c[0]))
+            .collect();
         if !lost.is_empty() {
             println!("  labels the reconstruction loses (real -> reconstructed right): {}", lost.join(", "));
         }

@@ -1,35 +1,26 @@
 //! Model commands: make a bundle with random weights, generate, edit.
 
-use clap::Args;
+use super::choices::{Backend, EditKind, MirrorPart, Preset};
+use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use salad::data::npy;
 use salad::denoiser::DenoiserConfig;
 use salad::pipeline::bundle::write_bundle;
-use salad::render::strip::{save_strip, StripOptions, StripRow};
 use salad::pipeline::{Edit, EditRequest, GenerateRequest, Limits, Motion, Salad};
+use salad::render::strip::{save_strip, StripOptions, StripRow};
 use salad::text::weights::{convert_weights, MANIFEST_FILE, TOKENIZER_FILE, WEIGHTS_F16_FILE};
 use salad::vae::{Vae, VaeConfig};
 use salad::HUMANML3D;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-pub fn device(backend: &str) -> Result<burn::tensor::Device, String> {
-    match backend {
-        "flex" => Ok(burn::tensor::Device::flex()),
-        #[allow(deprecated)]
-        "ndarray" => Ok(burn::tensor::Device::ndarray()),
-        b => Err(format!("unknown backend {b:?}: use flex or ndarray")),
-    }
-}
-
 #[derive(Args)]
 pub struct InitArgs {
     /// Output bundle folder.
     #[arg(long, default_value = "build/model-random")]
     pub out: PathBuf,
-    /// paper, web or small.
-    #[arg(long, default_value = "web")]
-    pub preset: String,
+    #[arg(long, value_enum, default_value_t = Preset::Web)]
+    pub preset: Preset,
     /// Dataset folder whose Mean.npy/Std.npy the bundle carries.
     #[arg(long, default_value = "data/mocap")]
     pub dataset: PathBuf,
@@ -56,8 +47,8 @@ pub fn text_files(src: &Path, cache: &Path) -> Result<BTreeMap<String, Vec<u8>>,
 
 pub fn init(a: InitArgs) -> Result<(), String> {
     let dev = burn::tensor::Device::flex();
-    let dcfg = DenoiserConfig::preset(&a.preset)?;
-    let vcfg = if a.preset == "paper" { VaeConfig::paper() } else { VaeConfig::web() };
+    let dcfg = DenoiserConfig::preset(a.preset.as_str())?;
+    let vcfg = if a.preset == Preset::Paper { VaeConfig::paper() } else { VaeConfig::web() };
     let vae = Vae::new(&vcfg, &dev).map_err(|e| e.to_string())?;
     let den = dcfg.init(&dev)?;
     let mut files = text_files(&a.text_encoder, &a.text_encoder.join("served"))?;
@@ -65,8 +56,13 @@ pub fn init(a: InitArgs) -> Result<(), String> {
     files.insert("denoiser.bin".into(), den.to_bytes(&dcfg)?);
     files.insert("Mean.npy".into(), read(&a.dataset.join("Mean.npy"))?);
     files.insert("Std.npy".into(), read(&a.dataset.join("Std.npy"))?);
-    write_bundle(&a.out, files, &format!("untrained ({} preset, random weights)", a.preset), Limits::default())?;
-    println!("wrote an untrained {} bundle to {}", a.preset, a.out.display());
+    write_bundle(
+        &a.out,
+        files,
+        &format!("untrained ({} preset, random weights)", a.preset.as_str()),
+        Limits::default(),
+    )?;
+    println!("wrote an untrained {} bundle to {}", a.preset.as_str(), a.out.display());
     Ok(())
 }
 
@@ -98,7 +94,8 @@ pub fn bundle(a: BundleArgs) -> Result<(), String> {
     let dev = burn::tensor::Device::flex();
     let dtype = if a.full_precision { burn::tensor::DType::F32 } else { burn::tensor::DType::F16 };
     let vae = Vae::load_weights(&a.vae, &dev).map_err(|e| e.to_string())?;
-    let (den, dcfg) = salad::denoiser::Denoiser::load_bytes(&read(&a.denoiser)?, &dev).map_err(|e| format!("{}: {e}", a.denoiser.display()))?;
+    let (den, dcfg) = salad::denoiser::Denoiser::load_bytes(&read(&a.denoiser)?, &dev)
+        .map_err(|e| format!("{}: {e}", a.denoiser.display()))?;
     let mut files = text_files(&a.text_encoder, &a.text_encoder.join("served"))?;
     files.insert("vae.bin".into(), vae.to_bytes_as(dtype).map_err(|e| e.to_string())?);
     files.insert("denoiser.bin".into(), den.to_bytes_as(&dcfg, dtype)?);
@@ -137,9 +134,8 @@ pub struct GenArgs {
     /// Model bundle folder.
     #[arg(long, default_value = "web/model")]
     pub model: PathBuf,
-    /// flex or ndarray.
-    #[arg(long, default_value = "flex")]
-    pub backend: String,
+    #[arg(long, value_enum, default_value_t = Backend::Flex)]
+    pub backend: Backend,
     /// Keep the decoded motion as it is: no foot lock (planted feet may slide).
     #[arg(long)]
     pub no_foot_lock: bool,
@@ -176,15 +172,20 @@ pub fn write_motion(path: &Path, m: &Motion) -> Result<(), String> {
         Some("npy") => npy::write(path, &[m.frames, 263], &m.features),
         Some("png") => {
             let poses = m.poses();
-            let row = StripRow { title: path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(), frames: &poses };
+            let row = StripRow {
+                title: path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+                frames: &poses,
+            };
             save_strip(path, &[row], &HUMANML3D, &StripOptions::default())
         }
-        _ => Err(format!("{}: the output must end in .json, .bvh, .npy or .png (a stick-figure strip)", path.display())),
+        _ => {
+            Err(format!("{}: the output must end in .json, .bvh, .npy or .png (a stick-figure strip)", path.display()))
+        }
     }
 }
 
 fn load(a: &GenArgs) -> Result<Salad, String> {
-    let mut s = Salad::load_dir(&a.model, &device(&a.backend)?).map_err(|e| e.to_string())?;
+    let mut s = Salad::load_dir(&a.model, &a.backend.device()).map_err(|e| e.to_string())?;
     s.foot_lock = !a.no_foot_lock;
     Ok(s)
 }
@@ -193,10 +194,12 @@ pub fn generate(a: GenArgs) -> Result<(), String> {
     let req = a.request()?;
     let salad = load(&a)?;
     let b = bar(req.steps);
-    let m = salad.generate(&req, &mut |i: usize, _: usize| {
-        b.set_position(i as u64);
-        true
-    }).map_err(|e| e.to_string())?;
+    let m = salad
+        .generate(&req, &mut |i: usize, _: usize| {
+            b.set_position(i as u64);
+            true
+        })
+        .map_err(|e| e.to_string())?;
     b.finish_and_clear();
     write_motion(&a.out, &m)?;
     println!("wrote {} ({} frames, {:.1} s)", a.out.display(), m.frames, m.frames as f64 / m.fps);
@@ -207,14 +210,13 @@ pub fn generate(a: GenArgs) -> Result<(), String> {
 pub struct EditArgs {
     #[command(flatten)]
     pub source: GenArgs,
-    /// word-swap, refine, reweight or mirror.
-    #[arg(long)]
-    pub kind: String,
+    #[arg(long, value_enum)]
+    pub kind: EditKind,
     /// The edited prompt (word-swap, refine).
     #[arg(long)]
     pub target: Option<String>,
     /// Fraction of the steps that use the source's cross-attention (word-swap): τ = (1 − f)·T.
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = salad::pipeline::DEFAULT_SOURCE_FRACTION)]
     pub swap_fraction: f64,
     /// The word to re-weight.
     #[arg(long)]
@@ -222,9 +224,9 @@ pub struct EditArgs {
     /// Re-weighting scale in [−3, 3].
     #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
     pub scale: f64,
-    /// lower, upper or all (mirror).
-    #[arg(long, default_value = "all")]
-    pub mirror: String,
+    /// Which limbs mirroring swaps.
+    #[arg(long, value_enum, default_value_t = MirrorPart::All)]
+    pub mirror: MirrorPart,
     /// Fraction of the steps with the source's self-attention injected.
     #[arg(long, default_value_t = 0.2)]
     pub self_attn_fraction: f64,
@@ -234,21 +236,23 @@ pub struct EditArgs {
 }
 
 pub fn edit(a: EditArgs) -> Result<(), String> {
-    let need = |o: &Option<String>, what: &str| o.clone().ok_or(format!("--kind {} needs --{what}", a.kind));
-    let edit = match a.kind.as_str() {
-        "word-swap" => Edit::WordSwap { target: need(&a.target, "target")?, source_fraction: a.swap_fraction },
-        "refine" => Edit::Refine { target: need(&a.target, "target")? },
-        "reweight" => Edit::Reweight { word: need(&a.word, "word")?, scale: a.scale },
-        "mirror" => Edit::Mirror { mode: a.mirror.clone() },
-        k => return Err(format!("unknown edit kind {k:?}: use word-swap, refine, reweight or mirror")),
+    let kind = a.kind.to_possible_value().map(|v| v.get_name().to_string()).unwrap_or_default();
+    let need = |o: &Option<String>, what: &str| o.clone().ok_or(format!("--kind {kind} needs --{what}"));
+    let edit = match a.kind {
+        EditKind::WordSwap => Edit::WordSwap { target: need(&a.target, "target")?, source_fraction: a.swap_fraction },
+        EditKind::Refine => Edit::Refine { target: need(&a.target, "target")? },
+        EditKind::Reweight => Edit::Reweight { word: need(&a.word, "word")?, scale: a.scale },
+        EditKind::Mirror => Edit::Mirror { mode: a.mirror.as_str().to_string() },
     };
     let req = EditRequest { source: a.source.request()?, edit, self_attn_fraction: a.self_attn_fraction };
     let salad = load(&a.source)?;
     let b = bar(req.source.steps);
-    let (src, edited) = salad.edit(&req, &mut |i: usize, _: usize| {
-        b.set_position(i as u64);
-        true
-    }).map_err(|e| e.to_string())?;
+    let (src, edited) = salad
+        .edit(&req, &mut |i: usize, _: usize| {
+            b.set_position(i as u64);
+            true
+        })
+        .map_err(|e| e.to_string())?;
     b.finish_and_clear();
     write_motion(&a.source.out, &edited)?;
     if let Some(p) = &a.source_out {

@@ -15,11 +15,15 @@ fn main() {}
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 #[cfg(not(target_arch = "wasm32"))]
+mod choices;
+#[cfg(not(target_arch = "wasm32"))]
 mod data_cmd;
 #[cfg(not(target_arch = "wasm32"))]
 mod eval_cmd;
 #[cfg(not(target_arch = "wasm32"))]
 mod evaluate_cmd;
+#[cfg(not(target_arch = "wasm32"))]
+mod families_cmd;
 #[cfg(not(target_arch = "wasm32"))]
 mod gen_cmd;
 #[cfg(not(target_arch = "wasm32"))]
@@ -68,6 +72,9 @@ enum Command {
     Generate(gen_cmd::GenArgs),
     /// Generate a motion and an edit of it (word swap, refinement, re-weighting, mirroring).
     Edit(gen_cmd::EditArgs),
+    /// The paraphrase test set: per action family, how often real clips and motions
+    /// generated for its prompts pass its physical checks.
+    Families(families_cmd::FamiliesArgs),
 }
 
 #[cfg(not(target_arch = "wasm32"))]
@@ -87,6 +94,7 @@ fn main() -> ExitCode {
         Command::Bundle(a) => gen_cmd::bundle(a),
         Command::Generate(a) => gen_cmd::generate(a),
         Command::Edit(a) => gen_cmd::edit(a),
+        Command::Families(a) => families_cmd::families(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,5 +1,6 @@
 //! Training commands.
 
+use super::choices::{Backend, Preset};
 use clap::Args;
 use salad::data::loader::load_split;
 use salad::vae::{TrainConfig, VaeConfig};
@@ -14,8 +15,8 @@ pub struct VaeArgs {
     #[arg(long, default_value = "runs/vae")]
     pub out: PathBuf,
     /// web or paper.
-    #[arg(long, default_value = "web")]
-    pub preset: String,
+    #[arg(long, value_enum, default_value_t = Preset::Web)]
+    pub preset: Preset,
     #[arg(long, default_value_t = 20_000)]
     pub steps: usize,
     #[arg(long, default_value_t = 64)]
@@ -23,9 +24,8 @@ pub struct VaeArgs {
     /// Frames per training window (a multiple of 4; clips shorter are skipped).
     #[arg(long, default_value_t = 40)]
     pub window: usize,
-    /// flex or ndarray.
-    #[arg(long, default_value = "flex")]
-    pub backend: String,
+    #[arg(long, value_enum, default_value_t = Backend::Flex)]
+    pub backend: Backend,
     #[arg(long, default_value_t = 2e-4)]
     pub lr: f64,
     #[arg(long, default_value_t = 2000)]
@@ -55,10 +55,10 @@ pub struct VaeArgs {
 }
 
 pub fn vae(a: VaeArgs) -> Result<(), String> {
-    let vae = match a.preset.as_str() {
-        "web" => VaeConfig::web(),
-        "paper" => VaeConfig::paper(),
-        p => return Err(format!("unknown preset {p:?}: use web or paper")),
+    let vae = match a.preset {
+        Preset::Web => VaeConfig::web(),
+        Preset::Paper => VaeConfig::paper(),
+        Preset::Small => return Err("the VAE has the presets web and paper".into()),
     };
     if let Some(m) = a.milestones.iter().find(|m| !(0.0..=1.0).contains(*m)) {
         return Err(format!("milestone {m} is not a fraction of the steps in [0, 1]"));
@@ -83,8 +83,9 @@ pub fn vae(a: VaeArgs) -> Result<(), String> {
     };
     let feats = |d: &salad::data::loader::Dataset| d.clips.iter().map(|c| c.features.clone()).collect::<Vec<_>>();
     println!("training the VAE on {} clips (val {}), {} steps", train.clips.len(), val.clips.len(), a.steps);
-    let device = super::gen_cmd::device(&a.backend)?.autodiff();
-    let report = salad::vae::train_on(&device, &cfg, &feats(&train), &feats(&val), &train.normalizer, &a.out, a.resume)?;
+    let device = a.backend.device().autodiff();
+    let report =
+        salad::vae::train_on(&device, &cfg, &feats(&train), &feats(&val), &train.normalizer, &a.out, a.resume)?;
     println!("{report:#?}");
     Ok(())
 }
@@ -101,9 +102,8 @@ pub struct DenoiserArgs {
     pub text_encoder: PathBuf,
     #[arg(long, default_value = "runs/denoiser-web")]
     pub out: PathBuf,
-    /// paper, web or small.
-    #[arg(long, default_value = "web")]
-    pub preset: String,
+    #[arg(long, value_enum, default_value_t = Preset::Web)]
+    pub preset: Preset,
     #[arg(long, default_value_t = 50_000)]
     pub steps: usize,
     #[arg(long, default_value_t = 32)]
@@ -126,8 +126,8 @@ pub struct DenoiserArgs {
     /// Also write a model bundle (what the page and `generate` load) here at the end.
     #[arg(long)]
     pub bundle: Option<PathBuf>,
-    #[arg(long, default_value = "flex")]
-    pub backend: String,
+    #[arg(long, value_enum, default_value_t = Backend::Flex)]
+    pub backend: Backend,
     /// Render sample motions (BVH and a PNG strip) at a checkpoint at most
     /// every this many steps (0: never).
     #[arg(long, default_value_t = 2000)]
@@ -139,7 +139,8 @@ pub struct DenoiserArgs {
 }
 
 /// Prompts rendered at checkpoints: two phrased like the captions, one not.
-const SAMPLE_PROMPTS: [&str; 3] = ["a person walks forward", "a person waves with the right hand", "someone jumps on the spot twice"];
+const SAMPLE_PROMPTS: [&str; 3] =
+    ["a person walks forward", "a person waves with the right hand", "someone jumps on the spot twice"];
 
 /// The progress bar, and sample motions from checkpoints.
 struct Samples<'a> {
@@ -176,12 +177,19 @@ impl salad::denoiser::train::TrainObserver for Samples<'_> {
         std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         let mut motions = Vec::new();
         for (i, p) in SAMPLE_PROMPTS.iter().enumerate() {
-            let r = salad::pipeline::GenerateRequest { prompt: p.to_string(), frames: 120, steps: 50, guidance: salad::pipeline::DEFAULT_GUIDANCE, seed: i as u64 };
+            let r = salad::pipeline::GenerateRequest {
+                prompt: p.to_string(),
+                frames: 120,
+                steps: 50,
+                guidance: salad::pipeline::DEFAULT_GUIDANCE,
+                seed: i as u64,
+            };
             let m = s.generate(&r, &mut |_: usize, _: usize| true).map_err(|e| e.to_string())?;
             super::gen_cmd::write_motion(&dir.join(format!("{i}.bvh")), &m)?;
             motions.push((p.to_string(), m.poses()));
         }
-        let rows: Vec<salad::render::strip::StripRow> = motions.iter().map(|(t, f)| salad::render::strip::StripRow { title: t.clone(), frames: f }).collect();
+        let rows: Vec<salad::render::strip::StripRow> =
+            motions.iter().map(|(t, f)| salad::render::strip::StripRow { title: t.clone(), frames: f }).collect();
         salad::render::strip::save_strip(&dir.join("samples.png"), &rows, &salad::HUMANML3D, &Default::default())?;
         self.bar.println(format!("step {step}: samples in {}", dir.display()));
         Ok(())
@@ -193,15 +201,20 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
     use salad::denoiser::{data::encode_clips, DenoiserConfig};
     use salad::text::cache::{CacheDType, FeatureCache};
     use salad::text::weights::{MANIFEST_FILE, TOKENIZER_FILE, WEIGHTS_F16_FILE};
-    let dcfg = DenoiserConfig::preset(&a.preset)?;
-    let device = super::gen_cmd::device(&a.backend)?;
+    let dcfg = DenoiserConfig::preset(a.preset.as_str())?;
+    let device = a.backend.device();
     let train_set = load_split(&a.dataset, "train", 1)?;
     let val_set = load_split(&a.dataset, "val", 1)?;
     let vae = salad::vae::Vae::load_weights(&a.vae, &device).map_err(|e| e.to_string())?;
     // The page's half-precision text encoder, so training sees the features inference sees.
     let text_files = super::gen_cmd::text_files(&a.text_encoder, &a.text_encoder.join("served"))?;
-    let encoder = salad::text::TextEncoder::from_served_bytes(&text_files[MANIFEST_FILE], &text_files[WEIGHTS_F16_FILE], &text_files[TOKENIZER_FILE], &device)
-        .map_err(|e| e.to_string())?;
+    let encoder = salad::text::TextEncoder::from_served_bytes(
+        &text_files[MANIFEST_FILE],
+        &text_files[WEIGHTS_F16_FILE],
+        &text_files[TOKENIZER_FILE],
+        &device,
+    )
+    .map_err(|e| e.to_string())?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let cache_path = a.out.join("text_cache.safetensors");
     let cache = match FeatureCache::load(&cache_path) {
@@ -218,12 +231,20 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
         }
     };
     let norm = &train_set.normalizer;
-    let (train_lat, train_names, dropped) = far_posteriors_out(encode_clips(&vae, &train_set.clips, norm, &device)?, &train_set.clips, a.max_latent);
-    let (val_lat, _, val_dropped) = far_posteriors_out(encode_clips(&vae, &val_set.clips, norm, &device)?, &val_set.clips, a.max_latent);
+    let (train_lat, train_names, dropped) =
+        far_posteriors_out(encode_clips(&vae, &train_set.clips, norm, &device)?, &train_set.clips, a.max_latent);
+    let (val_lat, _, val_dropped) =
+        far_posteriors_out(encode_clips(&vae, &val_set.clips, norm, &device)?, &val_set.clips, a.max_latent);
     let stats = salad::denoiser::data::LatentStats::of(&train_lat, 3);
-    println!("training latents: rms of posterior means {:.3}, mean posterior sigma {:.3}", stats.mu_rms, stats.sigma_mean);
+    println!(
+        "training latents: rms of posterior means {:.3}, mean posterior sigma {:.3}",
+        stats.mu_rms, stats.sigma_mean
+    );
     for (name, reach) in dropped.iter().chain(&val_dropped) {
-        println!("  left out {name}: its posterior reaches {reach:.1} (max |mu| + 3 sigma; --max-latent {})", a.max_latent);
+        println!(
+            "  left out {name}: its posterior reaches {reach:.1} (max |mu| + 3 sigma; --max-latent {})",
+            a.max_latent
+        );
     }
     for (i, reach) in &stats.worst {
         println!("  farthest kept: {} ({reach:.1})", train_names[*i]);
@@ -240,11 +261,22 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
         init: carried_init(&a.out, a.init.clone(), a.resume),
         ..DenoiserTrainConfig::default()
     };
-    std::fs::write(a.out.join("train_config.json"), serde_json::to_vec_pretty(&cfg).unwrap()).map_err(|e| e.to_string())?;
+    std::fs::write(a.out.join("train_config.json"), serde_json::to_vec_pretty(&cfg).unwrap())
+        .map_err(|e| e.to_string())?;
     println!("training the denoiser on {} clips (val {}), {} steps", train_lat.len(), val_lat.len(), a.steps);
     let bar = indicatif::ProgressBar::new(a.steps as u64);
-    bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} [{elapsed}<{eta}] {per_sec} {msg}").unwrap());
-    let mut observer = Samples { bar: &bar, dir: a.out.join("samples"), vae: &vae, text: &encoder, normalizer: norm, every: a.sample_every, last: None };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} [{elapsed}<{eta}] {per_sec} {msg}").unwrap(),
+    );
+    let mut observer = Samples {
+        bar: &bar,
+        dir: a.out.join("samples"),
+        vae: &vae,
+        text: &encoder,
+        normalizer: norm,
+        every: a.sample_every,
+        last: None,
+    };
     let last = train(&device.autodiff(), &cfg, &train_lat, &val_lat, &cache, &a.out, a.resume, &mut observer)?;
     bar.finish();
     println!("final training loss {last:.4}");
@@ -256,7 +288,7 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
             text_encoder: a.text_encoder.clone(),
             out: dir.clone(),
             full_precision: false,
-            description: format!("{} preset, denoiser {} steps on {}", a.preset, a.steps, a.dataset.display()),
+            description: format!("{} preset, denoiser {} steps on {}", a.preset.as_str(), a.steps, a.dataset.display()),
         })?;
     }
     Ok(())
@@ -265,7 +297,11 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
 /// Leave out the clips whose posterior reaches past `limit`
 /// ([`salad::denoiser::data::far_from_prior`]): the kept clips with their
 /// names, and the names and reach of those left out.
-fn far_posteriors_out(lat: Vec<salad::denoiser::data::LatentClip>, clips: &[salad::data::loader::Clip], limit: f32) -> (Vec<salad::denoiser::data::LatentClip>, Vec<String>, Vec<(String, f32)>) {
+fn far_posteriors_out(
+    lat: Vec<salad::denoiser::data::LatentClip>,
+    clips: &[salad::data::loader::Clip],
+    limit: f32,
+) -> (Vec<salad::denoiser::data::LatentClip>, Vec<String>, Vec<(String, f32)>) {
     let far = salad::denoiser::data::far_from_prior(&lat, limit);
     let (mut kept, mut names, mut dropped) = (Vec::new(), Vec::new(), Vec::new());
     for (i, (l, c)) in lat.into_iter().zip(clips).enumerate() {

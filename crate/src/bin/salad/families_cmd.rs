@@ -1,0 +1,150 @@
+//! `families`: the paraphrase test set's physical checks on the real clips of each
+//! action family and on motions generated for its prompts.
+
+use super::choices::Split;
+use clap::Args;
+use salad::data::loader::{label_of, load_labels, load_split};
+use salad::evaluation::families::{measures, parse_families, Family, Measures, BUILTIN_FAMILIES};
+use salad::motion::recover_from_ric;
+use salad::pipeline::{GenerateRequest, Salad};
+use std::path::PathBuf;
+
+#[derive(Args)]
+pub struct FamiliesArgs {
+    #[arg(long, default_value = "data/mocap")]
+    pub dataset: PathBuf,
+    /// The split whose real clips are checked: train, val, test or all.
+    #[arg(long, value_enum, default_value_t = Split::All)]
+    pub split: Split,
+    /// A families file instead of the shipped crate/data/families.toml.
+    #[arg(long)]
+    pub families: Option<PathBuf>,
+    /// Also generate motions for every prompt with this bundle.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Seeds per prompt.
+    #[arg(long, default_value_t = 2)]
+    pub seeds: u64,
+    /// Generated length in seconds.
+    #[arg(long, default_value_t = 6.0)]
+    pub seconds: f64,
+    #[arg(long, default_value_t = 25)]
+    pub steps: usize,
+    #[arg(long, default_value_t = salad::pipeline::DEFAULT_GUIDANCE)]
+    pub guidance: f64,
+    /// Print the real clips' distribution of each checked measure.
+    #[arg(long)]
+    pub distribution: bool,
+    /// Write the table as JSON here too.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+fn pct(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+pub fn families(a: FamiliesArgs) -> Result<(), String> {
+    let text = match &a.families {
+        Some(p) => std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?,
+        None => BUILTIN_FAMILIES.to_string(),
+    };
+    let fams: Vec<Family> = parse_families(&text).map_err(|e| e.to_string())?;
+    let set = load_split(&a.dataset, a.split.as_str(), 1)?;
+    let labels = load_labels(&a.dataset)?;
+    let real: Vec<(String, String, Measures)> = set
+        .clips
+        .iter()
+        .map(|c| {
+            (
+                c.name.clone(),
+                label_of(&labels, &c.name).unwrap_or("").to_string(),
+                measures(&recover_from_ric(&c.features, 22), 20.0),
+            )
+        })
+        .collect();
+    let mut model = match &a.model {
+        Some(dir) => Some(Salad::load_dir(dir, &burn::tensor::Device::flex()).map_err(|e| e.to_string())?),
+        None => None,
+    };
+    let frames = ((a.seconds * 20.0).round() as usize / 4) * 4;
+    let mut table =
+        vec!["| family | real clips | real pass | generated pass |".to_string(), "|---|---|---|---|".to_string()];
+    let mut json = Vec::new();
+    let (mut real_rates, mut gen_rates) = (Vec::new(), Vec::new());
+    for f in &fams {
+        let mine: Vec<&(String, String, Measures)> = real.iter().filter(|(n, l, _)| f.contains(n, l)).collect();
+        let real_pass = mine.iter().filter(|(_, _, m)| f.passes(m)).count();
+        let real_rate = if mine.is_empty() { f64::NAN } else { real_pass as f64 / mine.len() as f64 };
+        if a.distribution {
+            for c in &f.checks {
+                let mut v: Vec<f64> = mine.iter().filter_map(|(_, _, m)| m.get(&c.measure)).collect();
+                println!(
+                    "{:20} {:22} p10 {:7.2} p25 {:7.2} p50 {:7.2} p90 {:7.2} (min {:?}, max {:?})",
+                    f.name,
+                    c.measure,
+                    pct(&mut v, 0.1),
+                    pct(&mut v, 0.25),
+                    pct(&mut v, 0.5),
+                    pct(&mut v, 0.9),
+                    c.min,
+                    c.max
+                );
+            }
+            let failing: Vec<&str> =
+                mine.iter().filter(|(_, _, m)| !f.passes(m)).map(|(n, _, _)| n.as_str()).take(6).collect();
+            if !failing.is_empty() {
+                println!("{:20} failing real clips: {}", f.name, failing.join(", "));
+            }
+        }
+        let mut gen_cell = "-".to_string();
+        let mut gen_rate = f64::NAN;
+        if let Some(s) = model.as_mut() {
+            let mut pass = 0;
+            let mut n = 0;
+            for (i, p) in f.prompts.iter().enumerate() {
+                for seed in 0..a.seeds {
+                    let r = GenerateRequest {
+                        prompt: p.clone(),
+                        frames,
+                        steps: a.steps,
+                        guidance: a.guidance,
+                        seed: seed * 1000 + i as u64,
+                    };
+                    let m = s.generate(&r, &mut |_: usize, _: usize| true).map_err(|e| format!("{p:?}: {e}"))?;
+                    pass += f.passes(&measures(&m.poses(), 20.0)) as usize;
+                    n += 1;
+                }
+            }
+            gen_rate = pass as f64 / n as f64;
+            gen_cell = format!("{:.0} % ({pass}/{n})", 100.0 * gen_rate);
+            gen_rates.push(gen_rate);
+        }
+        if !mine.is_empty() {
+            real_rates.push(real_rate);
+        }
+        table.push(format!(
+            "| {} | {} | {} | {gen_cell} |",
+            f.name,
+            mine.len(),
+            if mine.is_empty() { "-".into() } else { format!("{:.0} %", 100.0 * real_rate) }
+        ));
+        json.push(serde_json::json!({ "family": f.name, "real_clips": mine.len(), "real_pass": real_rate, "generated_pass": gen_rate }));
+    }
+    let avg = |v: &[f64]| if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 };
+    table.push(format!(
+        "| mean over families | {} | {:.0} % | {} |",
+        real.len(),
+        100.0 * avg(&real_rates),
+        if gen_rates.is_empty() { "-".into() } else { format!("{:.0} %", 100.0 * avg(&gen_rates)) }
+    ));
+    println!("{}", table.join("\n"));
+    if let Some(p) = &a.out {
+        std::fs::write(p, serde_json::to_vec_pretty(&json).unwrap()).map_err(|e| format!("{}: {e}", p.display()))?;
+    }
+    Ok(())
+}
