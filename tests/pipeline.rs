@@ -256,6 +256,14 @@ fn bundles_round_trip_and_refuse_damaged_files() {
     files.insert("Mean.npy".into(), salad::data::npy::to_bytes(&[263], &[0.0; 263]));
     files.insert("Std.npy".into(), salad::data::npy::to_bytes(&[263], &[1.0; 263]));
     write_bundle(&dir, files, "test", Limits::default()).unwrap();
+    // The manifest carries the data's terms; one written before that field existed still reads.
+    let manifest = std::fs::read(dir.join("model.json")).unwrap();
+    let parsed = salad::pipeline::bundle::BundleManifest::from_json(&manifest).unwrap();
+    assert!(parsed.license.contains("CC BY-NC 4.0") && parsed.license.contains("HDM05"), "{}", parsed.license);
+    let mut old: serde_json::Value = serde_json::from_slice(&manifest).unwrap();
+    old.as_object_mut().unwrap().remove("license");
+    let old = salad::pipeline::bundle::BundleManifest::from_json(&serde_json::to_vec(&old).unwrap()).unwrap();
+    assert_eq!(old.license, "");
     let device = Device::flex();
     let loaded = Salad::load_dir(&dir, &device).unwrap();
     let a = loaded.generate(&req("a person jumps"), &mut none()).unwrap();

@@ -128,12 +128,19 @@ fn cc_base_rig_and_its_first_frames() {
         let m = read(&path, None, None);
         let rig = detect_rig(&m).unwrap();
         assert_eq!(rig.map(&m).unwrap().len(), m.frames());
-        let step = |t: usize| m.positions[t].iter().zip(&m.positions[t + 1]).map(|(a, b)| norm(sub(*a, *b))).fold(0.0, f64::max);
+        let step = |t: usize| {
+            m.positions[t].iter().zip(&m.positions[t + 1]).map(|(a, b)| norm(sub(*a, *b))).fold(0.0, f64::max)
+        };
         let later = (1..20).map(step).fold(0.0, f64::max);
         assert!(step(0) <= later, "{take}: the first frame jumps {:.1} cm, later steps at most {later:.1}", step(0));
         let (l, r) = (m.node("CC_Base_L_Hand").unwrap(), m.node("CC_Base_R_Hand").unwrap());
         let span = |t: usize| norm(sub(m.positions[t][l], m.positions[t][r])) * 0.01;
-        assert!(span(0) < 1.2 && (span(0) - span(1)).abs() < 0.05, "{take}: hands {:.2} m apart in frame 0, {:.2} in frame 1", span(0), span(1));
+        assert!(
+            span(0) < 1.2 && (span(0) - span(1)).abs() < 0.05,
+            "{take}: hands {:.2} m apart in frame 0, {:.2} in frame 1",
+            span(0),
+            span(1)
+        );
     }
 }
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The project's test command (see README): native unit and integration tests,
+# The project's test command (see README): rustfmt and clippy, native unit and integration tests,
 # then the browser tests (wasm in headless Chromium on the CPU and WebGPU
 # backends). SALAD_BROWSER=0 skips the browser tests (scripts/install-tools.sh
 # installs their tools unless it is 0 too); then the npm package's Node smoke
@@ -10,6 +10,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 count() { { grep -Eo "$2" "$1" || true; } | grep -Eo '[0-9]+' | awk '{s+=$1} END {print s+0}'; }
 need() { [ "$1" -ge "$2" ] || { echo "$3: $1 passed, expected at least $2" >&2; exit 1; }; }
+
+echo "== formatting and lints"
+cargo fmt --all --check
+cargo clippy --workspace --all-targets -- -D warnings
 
 # The test build first: it builds the command line too, with the features the
 # tests resolve (a separate `cargo run` would build burn a second time).

@@ -33,7 +33,7 @@ fn main() -> Result<(), String> {
     let mut by_len = std::collections::BTreeMap::<usize, (f64, f64, usize)>::new();
     for clip in hdm05_clips(&shared.join("hdm05"))? {
         let joints = convert_clip(&clip)?;
-        if joints.len() >= MIN_FRAMES + 1 || joints.len() < 9 {
+        if joints.len() > MIN_FRAMES || joints.len() < 9 {
             continue;
         }
         let (raw, _) = process_file(&HUMANML3D, &joints, FEET_THRESHOLD)?;

@@ -99,7 +99,7 @@ fn forward_kinematics(bvh: &bvh_anim::Bvh) -> Result<BvhMotion, String> {
         return Err("malformed BVH: no frames".into());
     }
     let frame_time = bvh.frame_time().as_secs_f64();
-    if !(frame_time > 0.0) {
+    if frame_time.is_nan() || frame_time <= 0.0 {
         return Err("malformed BVH: frame time must be positive".into());
     }
     let mut positions = Vec::with_capacity(frames.len());

@@ -340,6 +340,9 @@ fn topological(skel: &AsfSkeleton) -> Vec<usize> {
     out
 }
 
+/// One frame as read: the line of its number, the root's values, each bone's values.
+type AmcFrame = (usize, Option<Vec<f64>>, Vec<Option<Vec<f64>>>);
+
 /// Parse an `.amc` motion for `skel` and run forward kinematics at `fps`.
 pub fn parse_amc(skel: &AsfSkeleton, text: &str, file: &str, fps: f64) -> Result<BvhMotion, AmcError> {
     let cx = Ctx { file };
@@ -348,8 +351,7 @@ pub fn parse_amc(skel: &AsfSkeleton, text: &str, file: &str, fps: f64) -> Result
     }
     let index: HashMap<&str, usize> = skel.bones.iter().enumerate().map(|(i, b)| (b.name.as_str(), i)).collect();
     let mut degrees = skel.degrees;
-    // Per frame: (line of its number, root values, values per bone).
-    let mut frames: Vec<(usize, Option<Vec<f64>>, Vec<Option<Vec<f64>>>)> = Vec::new();
+    let mut frames: Vec<AmcFrame> = Vec::new();
     for (ln, line) in lines(text) {
         if let Some(h) = line.strip_prefix(':') {
             match h.trim().to_ascii_uppercase().as_str() {

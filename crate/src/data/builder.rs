@@ -335,7 +335,7 @@ mod tests {
         let clip: Vec<Pose> = (0..500).map(|_| vec![[0.0; 3]; 22]).collect();
         let w = windows(&clip);
         assert_eq!(w.len(), 3);
-        assert!(w.iter().all(|w| w.len() - 1 <= MAX_FRAMES && w.len() - 1 >= MIN_FRAMES));
+        assert!(w.iter().all(|w| w.len() - 1 <= MAX_FRAMES && w.len() > MIN_FRAMES));
         assert_eq!(windows(&clip[..100]).len(), 1);
     }
 

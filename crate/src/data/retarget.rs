@@ -132,7 +132,7 @@ macro_rules! asf_rig {
             name: $name,
             metres_per_unit: $unit,
             trim_start: 0.0,
-                    joints: [
+            joints: [
                 &[($hip, 1.0)],
                 &[($lfemur, 1.0)],
                 &[($rfemur, 1.0)],

@@ -42,7 +42,7 @@ impl LatentClip {
 /// one frame) can encode to σ in the thousands, and its v-target then
 /// dominates whatever batch draws it.
 pub fn far_from_prior(clips: &[LatentClip], limit: f32) -> Vec<usize> {
-    clips.iter().enumerate().filter(|(_, c)| !(c.reach() <= limit)).map(|(i, _)| i).collect()
+    clips.iter().enumerate().filter(|(_, c)| c.reach().is_nan() || c.reach() > limit).map(|(i, _)| i).collect()
 }
 
 /// Encode every clip (cropped to a multiple of 4 frames, at most 196) with the VAE.

@@ -56,7 +56,7 @@ impl DenoiserConfig {
         if self.layers % 2 != 1 {
             return Err(format!("the skip transformer needs an odd number of layers, got {}", self.layers));
         }
-        if self.heads == 0 || self.dim % self.heads != 0 {
+        if self.heads == 0 || !self.dim.is_multiple_of(self.heads) {
             return Err(format!("width {} is not divisible by {} heads", self.dim, self.heads));
         }
         Ok(())
@@ -175,6 +175,8 @@ impl Denoiser {
     /// cores idle between matmuls. No op mixes rows, so each row is computed
     /// as in the batch. Gives `z` back where the halves cannot run apart.
     #[cfg(not(target_arch = "wasm32"))]
+    // The error hands the unconsumed input and controller back to the caller's one-batch path.
+    #[allow(clippy::result_large_err)]
     fn forward_halves<'c>(
         &self,
         z: Tensor<4>,
@@ -185,7 +187,7 @@ impl Denoiser {
         use super::attention::{NoControl, Watched};
         let b = z.dims()[0];
         let watched = ctrl.watched();
-        let apart = b % 2 == 0 && watched != Watched::All && rayon::current_num_threads() > 1;
+        let apart = b.is_multiple_of(2) && watched != Watched::All && rayon::current_num_threads() > 1;
         if !apart || !crate::nn::is_plain_cpu(&z.device()) {
             return Err((z, ctrl));
         }

@@ -93,6 +93,7 @@ struct State {
 }
 
 /// The v-prediction loss of one batch: mean squared error over valid frames.
+#[allow(clippy::too_many_arguments)] // the model, the schedule and the batch's own parts
 fn loss(
     model: &Denoiser,
     schedule: &NoiseSchedule,
@@ -170,6 +171,7 @@ pub trait TrainObserver {
 /// Train on latent clips (from [`super::data::encode_clips`]) with cached
 /// caption features. `device` must have autodiff. Writes `out_dir/checkpoint/`,
 /// `denoiser.bin` (weights for shipping) and `log.jsonl`.
+#[allow(clippy::too_many_arguments)] // the model, its data and the run's settings
 pub fn train(
     device: &Device,
     cfg: &DenoiserTrainConfig,

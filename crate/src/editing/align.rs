@@ -8,11 +8,9 @@ pub fn align_tokens(source: &[u32], target: &[u32]) -> Vec<Option<usize>> {
     let mut score = vec![vec![0i32; m + 1]; n + 1];
     // 1 = from the left (target token inserted), 2 = from above (source token dropped), 3 = diagonal.
     let mut trace = vec![vec![0u8; m + 1]; n + 1];
-    for j in 1..=m {
-        trace[0][j] = 1;
-    }
-    for i in 1..=n {
-        trace[i][0] = 2;
+    trace[0][1..].fill(1);
+    for row in trace.iter_mut().skip(1) {
+        row[0] = 2;
     }
     for i in 1..=n {
         for j in 1..=m {

@@ -55,15 +55,10 @@ pub fn physics(joints: &[Vec<[f64; 3]>], skel: &Skeleton, fps: f64) -> PhysicsSt
     let penetration =
         joints.iter().map(|p| (-p.iter().map(|j| j[1]).fold(f64::INFINITY, f64::min)).max(0.0)).sum::<f64>();
     let (mut jerk, mut jn) = (0.0, 0usize);
-    for t in 3..n {
-        for j in 0..joints[t].len() {
-            let d: f64 = (0..3)
-                .map(|k| {
-                    (joints[t][j][k] - 3.0 * joints[t - 1][j][k] + 3.0 * joints[t - 2][j][k] - joints[t - 3][j][k])
-                        .powi(2)
-                })
-                .sum::<f64>()
-                .sqrt();
+    for w in joints.windows(4) {
+        // w[3] is frame t, w[0] frame t - 3.
+        for (((a, b), c), e) in w[3].iter().zip(&w[2]).zip(&w[1]).zip(&w[0]) {
+            let d: f64 = (0..3).map(|k| (a[k] - 3.0 * b[k] + 3.0 * c[k] - e[k]).powi(2)).sum::<f64>().sqrt();
             jerk += d * fps.powi(3);
             jn += 1;
         }

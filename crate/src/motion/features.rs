@@ -54,11 +54,7 @@ pub struct Features {
 
 impl Features {
     pub fn frames(&self) -> usize {
-        if self.dim == 0 {
-            0
-        } else {
-            self.data.len() / self.dim
-        }
+        self.data.len().checked_div(self.dim).unwrap_or(0)
     }
     pub fn row(&self, t: usize) -> &[f32] {
         &self.data[t * self.dim..(t + 1) * self.dim]

@@ -218,13 +218,12 @@ mod tests {
         let slide = |p: &[Pose], j: usize, t: usize| {
             norm(sub([p[t + 1][j][0], 0.0, p[t + 1][j][2]], [p[t][j][0], 0.0, p[t][j][2]]))
         };
-        for t in 0..20 {
+        for (t, flag) in flags.iter().enumerate().take(20) {
             assert!(
                 slide(&joints, ankle, t) < 1e-6 && slide(&joints, toe, t) < 1e-6,
-                "pinned at frame {t}: {} {} {:?}",
+                "pinned at frame {t}: {} {} {flag:?}",
                 slide(&joints, ankle, t),
                 slide(&joints, toe, t),
-                flags[t]
             );
             assert!(slide(&before, ankle, t) > 0.0049);
         }
@@ -271,7 +270,7 @@ mod tests {
             p[ankle][2] += 0.01 * t as f64;
             p[toe] = p[ankle];
         }
-        plant_feet(&HUMANML3D, &mut joints, &vec![[true; 4]; 5]);
+        plant_feet(&HUMANML3D, &mut joints, &[[true; 4]; 5]);
         assert!(joints.iter().flatten().flatten().all(|v| v.is_finite()), "no NaN from a zero-length foot");
         assert!(joints.iter().all(|p| norm(sub(p[toe], p[ankle])) < 1e-12), "the foot keeps its zero length");
     }

@@ -62,8 +62,8 @@ mod tests {
         let s = &HUMANML3D;
         let dims = joint_dims(s);
         assert_eq!(dims[0], 7);
-        for j in 1..22 {
-            assert_eq!(dims[j], if s.contact_joints.contains(&j) { 13 } else { 12 });
+        for (j, &d) in dims.iter().enumerate().skip(1) {
+            assert_eq!(d, if s.contact_joints.contains(&j) { 13 } else { 12 });
         }
         let mut all: Vec<usize> = joint_indices(s).concat();
         all.sort_unstable();

@@ -22,6 +22,11 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 pub const BUNDLE_FORMAT: u32 = 1;
+/// What every bundle's weights carry from the shared data they are trained on.
+pub const WEIGHTS_LICENSE: &str = "Non-commercial use only. Trained on the Bandai Namco Research Motion Dataset \
+(CC BY-NC 4.0), CMU Graphics Lab Motion Capture Database data (mocap.cs.cmu.edu; created with funding from NSF \
+EIA-0196217) and, where the training data included them, HDM05 clips (CC BY-SA 3.0, Mueller et al. 2007). \
+See the model card.";
 pub const BUNDLE_MANIFEST: &str = "model.json";
 /// Files every bundle has besides the manifest.
 pub const BUNDLE_FILES: [&str; 7] =
@@ -38,6 +43,10 @@ pub struct BundleManifest {
     pub format: u32,
     /// Free-form description: preset, training steps, data.
     pub description: String,
+    /// The terms the weights carry from their training data (bundles written before
+    /// this field existed read as empty).
+    #[serde(default)]
+    pub license: String,
     pub limits: Limits,
     pub files: BTreeMap<String, FileEntry>,
 }
@@ -53,7 +62,13 @@ impl BundleManifest {
             .filter(|(n, _)| n.as_str() != BUNDLE_MANIFEST)
             .map(|(n, b)| (n.clone(), FileEntry { bytes: b.len() as u64, sha256: sha256_hex(b) }))
             .collect();
-        BundleManifest { format: BUNDLE_FORMAT, description: description.into(), limits, files }
+        BundleManifest {
+            format: BUNDLE_FORMAT,
+            description: description.into(),
+            license: WEIGHTS_LICENSE.into(),
+            limits,
+            files,
+        }
     }
 
     pub fn from_json(bytes: &[u8]) -> Result<Self, SaladError> {

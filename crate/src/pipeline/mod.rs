@@ -55,7 +55,7 @@ impl Salad {
     pub fn check(&self, r: &GenerateRequest) -> Result<(), SaladError> {
         let l = &self.limits;
         let bad = |m: String| Err(SaladError::Argument(m));
-        if r.frames % 4 != 0 {
+        if !r.frames.is_multiple_of(4) {
             return bad(format!("the length must be a multiple of 4 frames, got {}", r.frames));
         }
         if r.frames < l.min_frames || r.frames > l.max_frames {
@@ -125,7 +125,7 @@ impl Salad {
         foot_lock: bool,
     ) -> Result<Motion, SaladError> {
         let dim = self.normalizer.dim();
-        if decoded.is_empty() || decoded.len() % dim != 0 {
+        if decoded.is_empty() || !decoded.len().is_multiple_of(dim) {
             return Err(SaladError::Argument(format!(
                 "decoded motion of {} values is not frames x {dim}",
                 decoded.len()

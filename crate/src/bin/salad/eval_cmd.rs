@@ -145,6 +145,8 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
     let (mut err, mut poses, mut local) = (0.0, 0, 0.0);
     // Per source (bn1, bn2, cmu; a mirror "M…" counts with its original) and per clip: where the error is.
     let (mut by_source, mut per_clip) = (std::collections::BTreeMap::<String, (f64, usize)>::new(), Vec::new());
+    let labels = salad::data::loader::load_labels(&a.dataset).unwrap_or_default();
+    let mut by_label = std::collections::BTreeMap::<String, (f64, usize)>::new();
     for ((c, r), clip) in clips.iter().zip(&recon).zip(&data.clips) {
         let (e, p) = salad::vae::eval::mpjpe_mm(r, c, 22);
         (err, poses) = (err + e * p as f64, poses + p);
@@ -158,6 +160,9 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
         let source = clip.name.trim_start_matches('M').split('_').next().unwrap_or("").to_string();
         let s = by_source.entry(source).or_default();
         (s.0, s.1) = (s.0 + e * p as f64, s.1 + p);
+        let l =
+            by_label.entry(salad::data::loader::label_of(&labels, &clip.name).unwrap_or("?").to_string()).or_default();
+        (l.0, l.1) = (l.0 + e * p as f64, l.1 + p);
         per_clip.push((e, clip.name.clone()));
     }
     let mpjpe_mm = err / poses.max(1) as f64;
@@ -167,6 +172,9 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
     let mpjpe_real_root_mm = local / poses.max(1) as f64;
     println!("  with the real root trajectory and heading: {mpjpe_real_root_mm:.2} mm");
     println!("  by source: {}", by_source.iter().map(|(k, v)| format!("{k} {v:.1} mm")).collect::<Vec<_>>().join(", "));
+    let by_label: std::collections::BTreeMap<String, f64> =
+        by_label.into_iter().map(|(k, (e, p))| (k, e / p.max(1) as f64)).collect();
+    println!("  by label: {}", by_label.iter().map(|(k, v)| format!("{k} {v:.1}")).collect::<Vec<_>>().join(", "));
     per_clip.sort_by(|x, y| y.0.total_cmp(&x.0));
     per_clip.truncate(10);
     println!(
@@ -179,7 +187,7 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
     let (real_phys, recon_phys) = (skating(&clips), skating(&recon.iter().collect::<Vec<_>>()));
     println!("foot skating: real {:.3} m/s, reconstructed {:.3} m/s", real_phys.skating_m_s, recon_phys.skating_m_s);
     let mut json = serde_json::json!({ "vae": a.vae.display().to_string(), "split": a.split.as_str(), "clips": clips.len(), "mpjpe_mm": mpjpe_mm,
-        "mpjpe_real_root_mm": mpjpe_real_root_mm, "mpjpe_mm_by_source": by_source, "worst_clips_mm": per_clip,
+        "mpjpe_real_root_mm": mpjpe_real_root_mm, "mpjpe_mm_by_source": by_source, "mpjpe_mm_by_label": by_label, "worst_clips_mm": per_clip,
         "skating_real_m_s": real_phys.skating_m_s, "skating_reconstructed_m_s": recon_phys.skating_m_s });
     if let Some((e, ecfg)) = &evaluator {
         // The evaluator reads clips of at least 40 frames, normalised by the dataset's statistics.

@@ -184,6 +184,7 @@ struct Split<'a> {
     real: Vec<Vec<f32>>,
 }
 
+#[allow(clippy::too_many_arguments)] // one metrics row: the motions and every reference they are scored against
 fn row(
     e: &Evaluator,
     motions: &[Vec<f32>],

@@ -308,7 +308,8 @@ fn far_posteriors_out(
         if far.binary_search(&i).is_ok() {
             dropped.push((c.name.clone(), l.reach()));
         } else {
-            (kept.push(l), names.push(c.name.clone()));
+            kept.push(l);
+            names.push(c.name.clone());
         }
     }
     (kept, names, dropped)
