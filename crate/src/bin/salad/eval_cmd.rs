@@ -88,6 +88,22 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), String> {
             })
             .collect();
         println!("most skating with the foot lock: {}", listed.join(", "));
+        let mut deepest: Vec<usize> = (0..locked.len()).collect();
+        deepest.sort_by(|&x, &y| locked[y].penetration_mm.total_cmp(&locked[x].penetration_mm));
+        let listed: Vec<String> = deepest
+            .iter()
+            .take(5)
+            .filter(|&&i| locked[i].penetration_mm > 0.5)
+            .map(|&i| {
+                format!(
+                    "{} {:.0} mm ({:?})",
+                    clips[i].name,
+                    locked[i].penetration_mm,
+                    clips[i].captions.first().map(|l| l.caption.as_str()).unwrap_or("")
+                )
+            })
+            .collect();
+        println!("deepest below the floor with the foot lock: {}", listed.join(", "));
         let (g, l) = (mean(&gen), mean(&locked));
         table.push(row(&format!("generated ({})", dir.display()), &g));
         table.push(row("generated, foot lock (the default)", &l));
