@@ -40,14 +40,19 @@ pub fn read_file(path: &Path) -> Result<BvhMotion, String> {
     read_bytes(&bytes).map_err(|e| format!("{}: {e}", path.display()))
 }
 
+/// The bytes of a file that may be gzip-compressed, recognised by its magic bytes
+/// (the shared data's motion files are `*.gz`; uploads may be either).
+pub fn gunzip_if_compressed(bytes: &[u8]) -> Result<std::borrow::Cow<'_, [u8]>, String> {
+    if !bytes.starts_with(&[0x1f, 0x8b]) {
+        return Ok(std::borrow::Cow::Borrowed(bytes));
+    }
+    let mut out = Vec::new();
+    flate2::read::GzDecoder::new(bytes).read_to_end(&mut out).map_err(|e| format!("bad gzip data: {e}"))?;
+    Ok(std::borrow::Cow::Owned(out))
+}
+
 pub fn read_bytes(bytes: &[u8]) -> Result<BvhMotion, String> {
-    let text = if bytes.starts_with(&[0x1f, 0x8b]) {
-        let mut out = Vec::new();
-        flate2::read::GzDecoder::new(bytes).read_to_end(&mut out).map_err(|e| format!("bad gzip data: {e}"))?;
-        out
-    } else {
-        bytes.to_vec()
-    };
+    let text = gunzip_if_compressed(bytes)?;
     let bvh = bvh_anim::from_bytes(&text).map_err(|e| format!("malformed BVH: {e}"))?;
     forward_kinematics(&bvh)
 }

@@ -18,7 +18,6 @@
 use crate::bvh::BvhMotion;
 use crate::motion::quat::*;
 use std::collections::HashMap;
-use std::io::Read;
 use std::path::Path;
 
 /// An ASF or AMC file that could not be read, naming the file and, where it
@@ -71,15 +70,7 @@ impl AsfSkeleton {
 }
 
 fn decode(bytes: &[u8], file: &str) -> Result<String, AmcError> {
-    let raw = if bytes.starts_with(&[0x1f, 0x8b]) {
-        let mut out = Vec::new();
-        flate2::read::GzDecoder::new(bytes)
-            .read_to_end(&mut out)
-            .map_err(|e| AmcError::Invalid { file: file.into(), msg: format!("bad gzip data: {e}") })?;
-        out
-    } else {
-        bytes.to_vec()
-    };
+    let raw = crate::bvh::gunzip_if_compressed(bytes).map_err(|msg| AmcError::Invalid { file: file.into(), msg })?;
     // HDM05's headers carry Latin-1 paths in comments: decode lossily, the numbers are ASCII.
     Ok(String::from_utf8_lossy(&raw).into_owned())
 }

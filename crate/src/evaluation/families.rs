@@ -90,13 +90,13 @@ pub fn measures(joints: &[Pose], fps: f64) -> Measures {
         return Measures::default();
     }
     let (first, last) = (&joints[0], &joints[n - 1]);
-    let h0 = heading(first);
+    let headings: Vec<f64> = joints.iter().map(heading).collect();
+    let h0 = headings[0];
     let (fwd, left) = ([h0.sin(), 0.0, h0.cos()], [h0.cos(), 0.0, -h0.sin()]);
     let d = sub(last[PELVIS], first[PELVIS]);
     // Unwrapped heading relative to the first frame.
     let (mut acc, mut prev, mut max_turn) = (0.0f64, h0, 0.0f64);
-    for p in &joints[1..] {
-        let h = heading(p);
+    for &h in &headings[1..] {
         let mut dh = h - prev;
         while dh > std::f64::consts::PI {
             dh -= 2.0 * std::f64::consts::PI;
@@ -133,10 +133,9 @@ pub fn measures(joints: &[Pose], fps: f64) -> Measures {
         left_wrist_speed: wrist_speed(L_WRIST),
         right_wrist_speed: wrist_speed(R_WRIST),
         wrist_min: min(joints.iter().map(|p| p[L_WRIST][1].min(p[R_WRIST][1]))),
-        lean: max(joints.iter().map(|p| {
+        lean: max(joints.iter().zip(&headings).map(|(p, h)| {
             let s = sub(p[NECK], p[PELVIS]);
-            let (h, v) = (dot(s, [(heading(p)).sin(), 0.0, heading(p).cos()]), s[1]);
-            h.atan2(v).to_degrees()
+            dot(s, [h.sin(), 0.0, h.cos()]).atan2(s[1]).to_degrees()
         })),
         speed: path / secs,
     }
@@ -213,10 +212,8 @@ impl Family {
     /// Whether a dataset clip (name, content label) belongs to the family; a mirrored
     /// clip `M<name>` belongs where its label does.
     pub fn contains(&self, clip: &str, label: &str) -> bool {
-        let take = clip
-            .strip_prefix('M')
-            .filter(|_| clip.starts_with("Mbn") || clip.starts_with("Mcmu") || clip.starts_with("MHDM"))
-            .unwrap_or(clip);
+        // No source's take name starts with "M", so a leading "M" is the mirror's.
+        let take = clip.strip_prefix('M').unwrap_or(clip);
         self.labels.iter().any(|l| l == label) || self.takes.iter().any(|t| take.starts_with(t.as_str()))
     }
     pub fn passes(&self, m: &Measures) -> bool {

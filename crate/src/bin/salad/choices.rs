@@ -38,6 +38,13 @@ impl Preset {
     }
 }
 
+/// A VAE size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum VaePreset {
+    Web,
+    Paper,
+}
+
 /// A dataset split.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Split {

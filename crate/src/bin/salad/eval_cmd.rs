@@ -174,22 +174,24 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
         }
         local += salad::vae::eval::mpjpe_mm(&with_root, c, 22).0 * p as f64;
         let source = clip.name.trim_start_matches('M').split('_').next().unwrap_or("").to_string();
-        let s = by_source.entry(source).or_default();
-        (s.0, s.1) = (s.0 + e * p as f64, s.1 + p);
-        let l =
-            by_label.entry(salad::data::loader::label_of(&labels, &clip.name).unwrap_or("?").to_string()).or_default();
-        (l.0, l.1) = (l.0 + e * p as f64, l.1 + p);
+        let label = salad::data::loader::label_of(&labels, &clip.name).unwrap_or("?").to_string();
+        for (group, key) in [(&mut by_source, source), (&mut by_label, label)] {
+            let g = group.entry(key).or_default();
+            (g.0, g.1) = (g.0 + e * p as f64, g.1 + p);
+        }
         per_clip.push((e, clip.name.clone()));
     }
     let mpjpe_mm = err / poses.max(1) as f64;
     println!("{} split: {} clips, {poses} frames, reconstruction MPJPE {mpjpe_mm:.2} mm", a.split, clips.len());
-    let by_source: std::collections::BTreeMap<String, f64> =
-        by_source.into_iter().map(|(k, (e, p))| (k, e / p.max(1) as f64)).collect();
+    // Pose-weighted means of the per-group sums.
+    let means = |m: std::collections::BTreeMap<String, (f64, usize)>| -> std::collections::BTreeMap<String, f64> {
+        m.into_iter().map(|(k, (e, p))| (k, e / p.max(1) as f64)).collect()
+    };
+    let by_source = means(by_source);
     let mpjpe_real_root_mm = local / poses.max(1) as f64;
     println!("  with the real root trajectory and heading: {mpjpe_real_root_mm:.2} mm");
     println!("  by source: {}", by_source.iter().map(|(k, v)| format!("{k} {v:.1} mm")).collect::<Vec<_>>().join(", "));
-    let by_label: std::collections::BTreeMap<String, f64> =
-        by_label.into_iter().map(|(k, (e, p))| (k, e / p.max(1) as f64)).collect();
+    let by_label = means(by_label);
     println!("  by label: {}", by_label.iter().map(|(k, v)| format!("{k} {v:.1}")).collect::<Vec<_>>().join(", "));
     per_clip.sort_by(|x, y| y.0.total_cmp(&x.0));
     per_clip.truncate(10);

@@ -40,12 +40,12 @@ pub struct FamiliesArgs {
     pub out: Option<PathBuf>,
 }
 
-fn pct(v: &mut [f64], q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    if v.is_empty() {
+/// The `q` quantile of sorted values.
+fn pct(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
         return f64::NAN;
     }
-    v[((v.len() - 1) as f64 * q).round() as usize]
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
 pub fn families(a: FamiliesArgs) -> Result<(), String> {
@@ -83,14 +83,15 @@ pub fn families(a: FamiliesArgs) -> Result<(), String> {
         if a.distribution {
             for c in &f.checks {
                 let mut v: Vec<f64> = mine.iter().filter_map(|(_, _, m)| m.get(&c.measure)).collect();
+                v.sort_by(f64::total_cmp);
                 println!(
                     "{:20} {:22} p10 {:7.2} p25 {:7.2} p50 {:7.2} p90 {:7.2} (min {:?}, max {:?})",
                     f.name,
                     c.measure,
-                    pct(&mut v, 0.1),
-                    pct(&mut v, 0.25),
-                    pct(&mut v, 0.5),
-                    pct(&mut v, 0.9),
+                    pct(&v, 0.1),
+                    pct(&v, 0.25),
+                    pct(&v, 0.5),
+                    pct(&v, 0.9),
                     c.min,
                     c.max
                 );

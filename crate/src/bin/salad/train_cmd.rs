@@ -1,6 +1,6 @@
 //! Training commands.
 
-use super::choices::{Backend, Preset};
+use super::choices::{Backend, Preset, VaePreset};
 use clap::Args;
 use salad::data::loader::load_split;
 use salad::vae::{TrainConfig, VaeConfig};
@@ -14,9 +14,8 @@ pub struct VaeArgs {
     /// Run folder: checkpoints, weights, log.
     #[arg(long, default_value = "runs/vae")]
     pub out: PathBuf,
-    /// web or paper.
-    #[arg(long, value_enum, default_value_t = Preset::Web)]
-    pub preset: Preset,
+    #[arg(long, value_enum, default_value_t = VaePreset::Web)]
+    pub preset: VaePreset,
     #[arg(long, default_value_t = 20_000)]
     pub steps: usize,
     #[arg(long, default_value_t = 64)]
@@ -56,9 +55,8 @@ pub struct VaeArgs {
 
 pub fn vae(a: VaeArgs) -> Result<(), String> {
     let vae = match a.preset {
-        Preset::Web => VaeConfig::web(),
-        Preset::Paper => VaeConfig::paper(),
-        Preset::Small => return Err("the VAE has the presets web and paper".into()),
+        VaePreset::Web => VaeConfig::web(),
+        VaePreset::Paper => VaeConfig::paper(),
     };
     if let Some(m) = a.milestones.iter().find(|m| !(0.0..=1.0).contains(*m)) {
         return Err(format!("milestone {m} is not a fraction of the steps in [0, 1]"));
