@@ -281,15 +281,10 @@ fn bundles_round_trip_and_refuse_damaged_files() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// The denoiser's training loop on three tiny latent clips: the loss falls,
-/// checkpoints resume, and fine-tuning starts from the given weights.
-#[test]
-fn denoiser_training_learns_resumes_and_fine_tunes() {
+/// Three tiny latent clips with cached captions, for the training loop's tests.
+fn tiny_latents() -> (salad::text::cache::FeatureCache, Vec<salad::denoiser::data::LatentClip>) {
     use salad::denoiser::data::LatentClip;
-    use salad::denoiser::train::{train, DenoiserTrainConfig, TrainObserver};
     use salad::text::cache::{CacheDType, FeatureCache};
-    struct Quiet;
-    impl TrainObserver for Quiet {}
     let captions = ["", "a person walks forward", "a person jumps"];
     let cache = FeatureCache::build(&model().text, &captions, CacheDType::F32, 4).unwrap();
     let clip = |frames: usize, k: usize| LatentClip {
@@ -301,7 +296,67 @@ fn denoiser_training_learns_resumes_and_fine_tunes() {
         logvar: vec![-8.0; frames * 7 * 32],
         captions: vec![captions[1 + k % 2].to_string()],
     };
-    let clips = vec![clip(10, 0), clip(12, 1), clip(8, 2)];
+    (cache, vec![clip(10, 0), clip(12, 1), clip(8, 2)])
+}
+
+fn log_rows(d: &std::path::Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(d.join("log.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+fn train_losses(d: &std::path::Path) -> Vec<f64> {
+    log_rows(d).iter().filter(|r| r["kind"] == "train").map(|r| r["loss"].as_f64().unwrap()).collect()
+}
+
+struct Quiet;
+impl salad::denoiser::train::TrainObserver for Quiet {}
+
+/// The hand-written backward and burn's autodiff train alike: 50 fixed-seed
+/// steps give the same loss curve (no dropout, so the runs see the same numbers).
+#[test]
+fn hand_written_and_autodiff_training_give_the_same_loss_curve() {
+    use salad::denoiser::train::{train, DenoiserTrainConfig};
+    let (cache, clips) = tiny_latents();
+    let cfg = DenoiserTrainConfig {
+        denoiser: DenoiserConfig { dropout: 0.0, ..small_config() },
+        batch_size: 3,
+        max_steps: 50,
+        lr: 2e-3,
+        warmup_steps: 1,
+        val_every: 0,
+        log_every: 5,
+        checkpoint_minutes: 1e9,
+        length_buckets: 1,
+        cond_drop: 0.0,
+        ..DenoiserTrainConfig::default()
+    };
+    let dev = Device::flex().autodiff();
+    // Both start from one weights file: the device's random stream is shared with tests running beside.
+    let init = std::env::temp_dir().join(format!("salad-backprop-init-{}.bin", std::process::id()));
+    std::fs::write(&init, cfg.denoiser.init(&Device::flex()).unwrap().to_bytes(&cfg.denoiser).unwrap()).unwrap();
+    let mut curves = vec![];
+    for hand_backward in [true, false] {
+        let dir = std::env::temp_dir().join(format!("salad-backprop-{hand_backward}-{}", std::process::id()));
+        std::fs::remove_dir_all(&dir).ok();
+        let run = DenoiserTrainConfig { hand_backward, init: Some(init.clone()), ..cfg.clone() };
+        train(&dev, &run, &clips, &[], &cache, &dir, false, &mut Quiet).unwrap();
+        curves.push(train_losses(&dir));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+    std::fs::remove_file(&init).ok();
+    assert_eq!(curves[0].len(), 10);
+    for (a, b) in curves[0].iter().zip(&curves[1]) {
+        assert!((a - b).abs() <= 1e-3 * b.abs(), "hand-written {:?} vs autodiff {:?}", curves[0], curves[1]);
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    assert!(mean(&curves[0][7..]) < 0.95 * mean(&curves[0][..3]), "the loss falls: {:?}", curves[0]);
+}
+
+/// The denoiser's training loop on three tiny latent clips: the loss falls,
+/// checkpoints resume, and fine-tuning starts from the given weights.
+#[test]
+fn denoiser_training_learns_resumes_and_fine_tunes() {
+    use salad::denoiser::train::{train, DenoiserTrainConfig, TrainError};
+    let (cache, clips) = tiny_latents();
     let cfg = DenoiserTrainConfig {
         denoiser: DenoiserConfig { dropout: 0.0, ..small_config() },
         batch_size: 3,
@@ -318,13 +373,7 @@ fn denoiser_training_learns_resumes_and_fine_tunes() {
     std::fs::remove_dir_all(&dir).ok();
     let dev = Device::flex().autodiff();
     train(&dev, &cfg, &clips, &clips, &cache, &dir, false, &mut Quiet).unwrap();
-    let rows = |d: &std::path::Path| -> Vec<serde_json::Value> {
-        std::fs::read_to_string(d.join("log.jsonl"))
-            .unwrap()
-            .lines()
-            .map(|l| serde_json::from_str(l).unwrap())
-            .collect()
-    };
+    let rows = log_rows;
     let log = rows(&dir);
     let train_loss: Vec<f64> =
         log.iter().filter(|r| r["kind"] == "train").map(|r| r["loss"].as_f64().unwrap()).collect();
@@ -341,16 +390,16 @@ fn denoiser_training_learns_resumes_and_fine_tunes() {
     assert_eq!(*steps.last().unwrap(), 210);
     // A different architecture refuses to resume.
     let other = DenoiserTrainConfig { denoiser: DenoiserConfig { ff_dim: 32, ..cfg.denoiser.clone() }, ..cfg.clone() };
-    assert!(train(&dev, &other, &clips, &clips, &cache, &dir, true, &mut Quiet).unwrap_err().contains("differs"));
+    let err = train(&dev, &other, &clips, &clips, &cache, &dir, true, &mut Quiet).unwrap_err();
+    assert!(matches!(&err, TrainError::Config(m) if m.contains("differs")), "{err}");
     // Fine-tuning at lr 0 writes back the very weights it started from.
     let init = dir.join("denoiser.bin");
     let ft = DenoiserTrainConfig { init: Some(init.clone()), lr: 0.0, max_steps: 2, val_every: 0, ..cfg.clone() };
     train(&dev, &ft, &clips, &clips, &cache, &dir.join("ft"), false, &mut Quiet).unwrap();
     assert_eq!(std::fs::read(dir.join("ft/denoiser.bin")).unwrap(), std::fs::read(&init).unwrap());
     let wrong = DenoiserTrainConfig { denoiser: other.denoiser, ..ft.clone() };
-    assert!(train(&dev, &wrong, &clips, &clips, &cache, &dir.join("ft2"), false, &mut Quiet)
-        .unwrap_err()
-        .contains("differs"));
+    let err = train(&dev, &wrong, &clips, &clips, &cache, &dir.join("ft2"), false, &mut Quiet).unwrap_err();
+    assert!(matches!(&err, TrainError::Config(m) if m.contains("differs")), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -35,7 +35,7 @@ fn time(name: &str, reps: usize, mut f: impl FnMut()) {
 
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let cfg = DenoiserConfig::preset(args.first().map_or("paper", |s| s))?;
+    let cfg = DenoiserConfig::preset(args.first().map_or("paper", |s| s)).map_err(|e| e.to_string())?;
     #[allow(deprecated)]
     let dev = match args.get(1).map(|s| s.as_str()) {
         Some("ndarray") => Device::ndarray(),
@@ -44,7 +44,7 @@ fn main() -> Result<(), String> {
     };
     let (b, t, j, d, l) = (2, 49, 7, cfg.dim, 16);
     let normal = Distribution::Normal(0.0, 1.0);
-    let net = cfg.init(&dev)?;
+    let net = cfg.init(&dev).map_err(|e| e.to_string())?;
     let cond = Conditioning {
         text: Tensor::random([b, l, cfg.text_dim], normal, &dev),
         text_lengths: vec![2, l],

@@ -4,6 +4,8 @@
 //! The folders follow the paper's parts: the skeleton and the motion
 //! representation, BVH input and output, the dataset pipeline, and rendering.
 
+#[cfg(not(target_arch = "wasm32"))]
+pub mod backprop;
 pub mod bvh;
 pub mod data;
 pub mod denoiser;

@@ -14,5 +14,14 @@ pub mod train;
 pub use attention::{AttentionController, AttnKind, AttnSite, NoControl, OneBatch, Watched};
 pub use model::{Conditioning, Denoiser, DenoiserConfig};
 
+/// Errors of the denoiser: bad configs and bad weights files.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DenoiserError {
+    #[error("denoiser config: {0}")]
+    Config(String),
+    #[error("denoiser weights: {0}")]
+    Weights(String),
+}
+
 #[cfg(test)]
 mod tests;

@@ -4,6 +4,7 @@
 use super::attention::{AttentionController, MASKED};
 use super::embedding::{positional_encoding, TimestepEmbedding};
 use super::layer::{LayerConfig, Masks, StTransformerLayer};
+use super::DenoiserError;
 use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::relu;
@@ -43,21 +44,22 @@ impl DenoiserConfig {
     }
 
     /// A preset by name: paper, web or small.
-    pub fn preset(name: &str) -> Result<Self, String> {
+    pub fn preset(name: &str) -> Result<Self, DenoiserError> {
         match name {
             "paper" => Ok(Self::paper()),
             "web" => Ok(Self::web()),
             "small" => Ok(Self::small()),
-            p => Err(format!("unknown denoiser preset {p:?}: use paper, web or small")),
+            p => Err(DenoiserError::Config(format!("unknown preset {p:?}: use paper, web or small"))),
         }
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), DenoiserError> {
+        let bad = |m: String| Err(DenoiserError::Config(m));
         if self.layers % 2 != 1 {
-            return Err(format!("the skip transformer needs an odd number of layers, got {}", self.layers));
+            return bad(format!("the skip transformer needs an odd number of layers, got {}", self.layers));
         }
         if self.heads == 0 || !self.dim.is_multiple_of(self.heads) {
-            return Err(format!("width {} is not divisible by {} heads", self.dim, self.heads));
+            return bad(format!("width {} is not divisible by {} heads", self.dim, self.heads));
         }
         Ok(())
     }
@@ -81,7 +83,7 @@ impl DenoiserConfig {
         2.0 * (layers + skips + io)
     }
 
-    pub fn init(&self, device: &Device) -> Result<Denoiser, String> {
+    pub fn init(&self, device: &Device) -> Result<Denoiser, DenoiserError> {
         self.validate()?;
         let lc = LayerConfig { dim: self.dim, heads: self.heads, ff_dim: self.ff_dim, dropout: self.dropout };
         let half = self.layers / 2;

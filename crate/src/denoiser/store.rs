@@ -1,6 +1,6 @@
 //! Denoiser weights files (see [`crate::store`] for the layout).
 
-use super::{Denoiser, DenoiserConfig};
+use super::{Denoiser, DenoiserConfig, DenoiserError};
 use burn::tensor::{DType, Device};
 
 const MAGIC: &[u8; 8] = b"SALADDEN";
@@ -9,19 +9,21 @@ const VERSION: u32 = 2;
 
 /// A denoiser with the config it was built from.
 impl Denoiser {
-    pub fn to_bytes(&self, config: &DenoiserConfig) -> Result<Vec<u8>, String> {
+    pub fn to_bytes(&self, config: &DenoiserConfig) -> Result<Vec<u8>, DenoiserError> {
         self.to_bytes_as(config, DType::F32)
     }
 
     /// The weights file with the parameters stored as `dtype` (F32 or F16).
-    pub fn to_bytes_as(&self, config: &DenoiserConfig, dtype: DType) -> Result<Vec<u8>, String> {
-        crate::store::pack(MAGIC, VERSION, config, &crate::store::params_to_bytes(self, dtype)?)
+    pub fn to_bytes_as(&self, config: &DenoiserConfig, dtype: DType) -> Result<Vec<u8>, DenoiserError> {
+        let params = crate::store::params_to_bytes(self, dtype).map_err(DenoiserError::Weights)?;
+        crate::store::pack(MAGIC, VERSION, config, &params).map_err(DenoiserError::Weights)
     }
 
-    pub fn load_bytes(bytes: &[u8], device: &Device) -> Result<(Self, DenoiserConfig), String> {
-        let (config, record): (DenoiserConfig, _) = crate::store::unpack(MAGIC, VERSION, bytes, "denoiser")?;
+    pub fn load_bytes(bytes: &[u8], device: &Device) -> Result<(Self, DenoiserConfig), DenoiserError> {
+        let (config, record): (DenoiserConfig, _) =
+            crate::store::unpack(MAGIC, VERSION, bytes, "denoiser").map_err(DenoiserError::Weights)?;
         let mut model = config.init(device)?;
-        crate::store::params_from_bytes(&mut model, record, "denoiser")?;
+        crate::store::params_from_bytes(&mut model, record, "denoiser").map_err(DenoiserError::Weights)?;
         Ok((model, config))
     }
 }

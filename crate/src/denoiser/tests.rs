@@ -101,7 +101,7 @@ fn save_load_is_exact_and_bad_files_are_errors() {
     assert!(Denoiser::load_bytes(b"SALADVAE\x01\0\0\0", &device).is_err());
     let mut other = bytes.clone();
     other[8] = 9;
-    assert!(Denoiser::load_bytes(&other, &device).unwrap_err().contains("version"));
+    assert!(Denoiser::load_bytes(&other, &device).unwrap_err().to_string().contains("version"));
 }
 
 #[test]

@@ -16,7 +16,7 @@ use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -42,6 +42,15 @@ pub struct DenoiserTrainConfig {
     /// fine-tuning, e.g. after the VAE beneath it was fine-tuned.
     #[serde(default)]
     pub init: Option<std::path::PathBuf>,
+    /// Train with the hand-written forward and backward (`crate::backprop`)
+    /// where the device is the CPU's flex; burn's autodiff elsewhere, or
+    /// everywhere when false.
+    #[serde(default = "yes")]
+    pub hand_backward: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for DenoiserTrainConfig {
@@ -62,6 +71,7 @@ impl Default for DenoiserTrainConfig {
             log_every: 50,
             length_buckets: 8,
             init: None,
+            hand_backward: true,
         }
     }
 }
@@ -92,10 +102,17 @@ struct State {
     elapsed_s: f64,
 }
 
-/// The v-prediction loss of one batch: mean squared error over valid frames.
-#[allow(clippy::too_many_arguments)] // the model, the schedule and the batch's own parts
-fn loss(
-    model: &Denoiser,
+/// One batch drawn for a step: noised latents, their v-prediction targets
+/// (both zero past each length) and the conditioning.
+struct Draw {
+    x_t: Tensor<4>,
+    target: Tensor<4>,
+    steps: Vec<usize>,
+    cond: Conditioning,
+}
+
+#[allow(clippy::too_many_arguments)] // the schedule and the batch's own parts
+fn draw(
     schedule: &NoiseSchedule,
     cache: &FeatureCache,
     clips: &[LatentClip],
@@ -103,7 +120,7 @@ fn loss(
     cfg: &DenoiserTrainConfig,
     rng: &mut ChaCha8Rng,
     device: &Device,
-) -> Result<Tensor<1>, String> {
+) -> Result<Draw, TrainError> {
     let c = cfg.denoiser.latent_dim;
     let batch = sample_batch(clips, buckets, cfg.batch_size, c, cfg.cond_drop, rng, device);
     let [b, t, _, _] = batch.z.dims();
@@ -112,51 +129,131 @@ fn loss(
     let noise = Tensor::<4>::from_data(TensorData::new(eps, [b, t, 7, c]), device) * mask.clone();
     let steps: Vec<usize> = (0..b).map(|_| rng.random_range(0..schedule.num_steps())).collect();
     let x_t = schedule.add_noise(batch.z.clone(), noise.clone(), &steps);
-    let target = schedule.velocity(batch.z, noise, &steps);
-    let (text, text_lengths) = text_batch(cache, &batch.captions, device)?;
-    let cond = Conditioning { text, text_lengths, motion_lengths: batch.lengths.clone() };
-    let pred = model.forward(x_t, &steps, &cond, &mut NoControl) * mask.clone();
-    let valid: usize = batch.lengths.iter().sum::<usize>() * 7 * c;
-    Ok(((pred - target * mask).powi_scalar(2).sum() / valid as f64).reshape([1]))
+    let target = schedule.velocity(batch.z, noise, &steps) * mask;
+    let (text, text_lengths) = text_batch(cache, &batch.captions, device).map_err(TrainError::Data)?;
+    let cond = Conditioning { text, text_lengths, motion_lengths: batch.lengths };
+    Ok(Draw { x_t, target, steps, cond })
 }
 
-fn save(dir: &Path, model: &Denoiser, optim: &ModuleOptimizer, state: &State) -> Result<(), String> {
+/// The v-prediction loss of one batch: mean squared error over valid frames.
+fn loss(model: &Denoiser, d: Draw, latent_dim: usize, device: &Device) -> Tensor<1> {
+    let t = d.x_t.dims()[1];
+    let mask = frame_mask(&d.cond.motion_lengths, t, device);
+    let pred = model.forward(d.x_t, &d.steps, &d.cond, &mut NoControl) * mask;
+    let valid: usize = d.cond.motion_lengths.iter().sum::<usize>() * 7 * latent_dim;
+    ((pred - d.target).powi_scalar(2).sum() / valid as f64).reshape([1])
+}
+
+/// Whether the step runs the hand-written forward and backward
+/// (`crate::backprop`): on the CPU's flex device, unless turned off.
+fn hand_written(cfg: &DenoiserTrainConfig, device: &Device) -> bool {
+    cfg.hand_backward && device.is_autodiff() && *device == Device::flex()
+}
+
+/// One step's loss and gradients by the hand-written backward: the same
+/// loss as [`loss`], the gradients on the inner (plain) device.
+fn hand_written_step(model: &Denoiser, d: Draw, seed: u64) -> Result<(f64, GradientsParams), TrainError> {
+    let values = |t: Tensor<4>| t.into_data().try_into_vec::<f32>().map_err(|e| TrainError::Data(format!("{e:?}")));
+    let text = values_of(d.cond.text)?;
+    let (x, target) = (values(d.x_t.clone())?, values(d.target)?);
+    let batch = crate::backprop::Batch {
+        x: &x,
+        target: &target,
+        steps: &d.steps,
+        text: &text,
+        text_lengths: &d.cond.text_lengths,
+        motion_lengths: &d.cond.motion_lengths,
+        frames: d.x_t.dims()[1],
+    };
+    Ok(crate::backprop::loss_and_grads(model, &batch, seed, &Device::flex())?)
+}
+
+fn save(dir: &Path, model: &Denoiser, optim: &ModuleOptimizer, state: &State) -> Result<(), TrainError> {
     let tmp = dir.join("checkpoint.tmp");
     let cur = dir.join("checkpoint");
-    let io = |e: std::io::Error| format!("{}: {e}", tmp.display());
+    let ckpt = |e: String| TrainError::Checkpoint { path: tmp.clone(), message: e };
     let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp).map_err(io)?;
-    std::fs::write(tmp.join("model.bpk"), &*model.clone().into_record().into_bytes().map_err(|e| e.to_string())?)
-        .map_err(io)?;
-    std::fs::write(tmp.join("optim.bpk"), &*optim.into_bytes().map_err(|e| e.to_string())?).map_err(io)?;
-    std::fs::write(tmp.join("state.json"), serde_json::to_vec_pretty(state).unwrap()).map_err(io)?;
+    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    let record = model.clone().into_record().into_bytes().map_err(|e| ckpt(e.to_string()))?;
+    std::fs::write(tmp.join("model.bpk"), &*record).map_err(io(&tmp))?;
+    std::fs::write(tmp.join("optim.bpk"), &*optim.into_bytes().map_err(|e| ckpt(e.to_string()))?).map_err(io(&tmp))?;
+    std::fs::write(tmp.join("state.json"), serde_json::to_vec_pretty(state).unwrap()).map_err(io(&tmp))?;
     let _ = std::fs::remove_dir_all(&cur);
-    std::fs::rename(&tmp, &cur).map_err(io)?;
-    std::fs::write(dir.join("denoiser.bin"), model.valid().to_bytes(&state.denoiser)?).map_err(io)
+    std::fs::rename(&tmp, &cur).map_err(io(&cur))?;
+    let weights = dir.join("denoiser.bin");
+    std::fs::write(&weights, model.valid().to_bytes(&state.denoiser)?).map_err(io(&weights))
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> TrainError + '_ {
+    move |source| TrainError::Io { path: path.to_path_buf(), source }
+}
+
+fn values_of<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, TrainError> {
+    t.into_data().try_into_vec::<f32>().map_err(|e| TrainError::Data(format!("{e:?}")))
 }
 
 fn load(
     dir: &Path,
     cfg: &DenoiserTrainConfig,
     device: &Device,
-) -> Result<Option<(Denoiser, ModuleOptimizer, State)>, String> {
+) -> Result<Option<(Denoiser, ModuleOptimizer, State)>, TrainError> {
     let d = dir.join("checkpoint");
     if !d.join("state.json").exists() {
         return Ok(None);
     }
-    let read = |n: &str| std::fs::read(d.join(n)).map_err(|e| format!("{}: {e}", d.join(n).display()));
+    let read = |n: &str| std::fs::read(d.join(n)).map_err(io(&d));
+    let ckpt = |e: String| TrainError::Checkpoint { path: d.clone(), message: e };
     let state: State =
-        serde_json::from_slice(&read("state.json")?).map_err(|e| format!("corrupt checkpoint state: {e}"))?;
+        serde_json::from_slice(&read("state.json")?).map_err(|e| ckpt(format!("corrupt state.json: {e}")))?;
     if state.denoiser != cfg.denoiser {
-        return Err(format!(
+        return Err(TrainError::Config(format!(
             "the checkpoint's denoiser config {:?} differs from the requested {:?}",
             state.denoiser, cfg.denoiser
-        ));
+        )));
     }
-    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(read("model.bpk")?)).map_err(|e| e.to_string())?;
-    let model = state.denoiser.init(device)?.try_load_record(record).map_err(|e| e.to_string())?;
-    let optim = cfg.optimizer().from_bytes(Bytes::from_bytes_vec(read("optim.bpk")?)).map_err(|e| e.to_string())?;
+    let record =
+        ModuleRecord::from_bytes(Bytes::from_bytes_vec(read("model.bpk")?)).map_err(|e| ckpt(e.to_string()))?;
+    let model = state.denoiser.init(device)?.try_load_record(record).map_err(|e| ckpt(e.to_string()))?;
+    let optim =
+        cfg.optimizer().from_bytes(Bytes::from_bytes_vec(read("optim.bpk")?)).map_err(|e| ckpt(e.to_string()))?;
     Ok(Some((model, optim, state)))
+}
+
+/// burn draws a parameter's initial values when it is first read: reading
+/// them all here, in the module's order, makes a seed give the same initial
+/// weights whichever step (hand-written or autodiff) reads them first.
+fn materialized(model: Denoiser) -> Denoiser {
+    struct Touch;
+    impl burn::module::ModuleVisitor for Touch {
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+            let _ = param.val();
+        }
+    }
+    model.visit(&mut Touch);
+    model
+}
+
+/// Why a training run stops.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("{}: {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("checkpoint {}: {message}", path.display())]
+    Checkpoint { path: PathBuf, message: String },
+    /// The run's settings do not fit its data, checkpoint or starting weights.
+    #[error("{0}")]
+    Config(String),
+    #[error("step {step}: the loss is {loss} (diverged); lower the learning rate")]
+    Diverged { step: usize, loss: f64 },
+    /// A batch could not be assembled (a caption missing from the feature cache).
+    #[error("training batch: {0}")]
+    Data(String),
+    #[error("the run's observer: {0}")]
+    Observer(String),
+    #[error(transparent)]
+    Denoiser(#[from] super::DenoiserError),
+    #[error(transparent)]
+    Backprop(#[from] crate::backprop::BackpropError),
 }
 
 /// What a caller sees of a run: every step's loss and each saved checkpoint
@@ -181,11 +278,11 @@ pub fn train(
     out_dir: &Path,
     resume: bool,
     observer: &mut dyn TrainObserver,
-) -> Result<f64, String> {
+) -> Result<f64, TrainError> {
     if train.is_empty() {
-        return Err("no training clips".into());
+        return Err(TrainError::Config("no training clips".into()));
     }
-    std::fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
+    std::fs::create_dir_all(out_dir).map_err(io(out_dir))?;
     let schedule = NoiseSchedule::salad();
     let (train_buckets, val_buckets) =
         (LengthBuckets::new(train, cfg.length_buckets), LengthBuckets::new(val, cfg.length_buckets));
@@ -196,19 +293,19 @@ pub fn train(
             let rng = RngState::of(&ChaCha8Rng::seed_from_u64(cfg.seed));
             let model = match &cfg.init {
                 Some(path) => {
-                    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-                    let (m, c) =
-                        Denoiser::load_bytes(&bytes, device).map_err(|e| format!("{}: {e}", path.display()))?;
+                    let bytes = std::fs::read(path).map_err(io(path))?;
+                    let (m, c) = Denoiser::load_bytes(&bytes, device)
+                        .map_err(|e| TrainError::Config(format!("{}: {e}", path.display())))?;
                     if c != cfg.denoiser {
-                        return Err(format!(
+                        return Err(TrainError::Config(format!(
                             "{}: its denoiser config {c:?} differs from the requested {:?}",
                             path.display(),
                             cfg.denoiser
-                        ));
+                        )));
                     }
                     m
                 }
-                None => cfg.denoiser.init(device)?,
+                None => materialized(cfg.denoiser.init(device)?),
             };
             (
                 model,
@@ -218,23 +315,27 @@ pub fn train(
         }
     };
     device.seed(cfg.seed ^ state.step as u64);
-    let mut rng = state.rng.restore()?;
-    let mut log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(out_dir.join("log.jsonl"))
-        .map_err(|e| e.to_string())?;
+    let mut rng =
+        state.rng.restore().map_err(|e| TrainError::Checkpoint { path: out_dir.join("checkpoint"), message: e })?;
+    let log_path = out_dir.join("log.jsonl");
+    let mut log = std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(io(&log_path))?;
     let (started, before) = (Instant::now(), state.elapsed_s);
     let (mut last_ckpt, mut t_log, mut sum, mut n) = (Instant::now(), Instant::now(), 0f64, 0usize);
     let mut last = f64::NAN;
     while state.step < cfg.max_steps {
         let lr = cfg.lr_at(state.step);
-        let l = loss(&model, &schedule, cache, train, &train_buckets, cfg, &mut rng, device)?;
-        let v: f64 = l.clone().into_scalar::<f32>() as f64;
+        let d = draw(&schedule, cache, train, &train_buckets, cfg, &mut rng, device)?;
+        let (v, grads) = if hand_written(cfg, device) {
+            // Dropout masks from the step, not the batch stream: both paths draw the same batches.
+            let seed = cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ state.step as u64;
+            hand_written_step(&model, d, seed)?
+        } else {
+            let l = loss(&model, d, cfg.denoiser.latent_dim, device);
+            (l.clone().into_scalar::<f32>() as f64, GradientsParams::from_grads(l.backward(), &model))
+        };
         if !v.is_finite() {
-            return Err(format!("step {}: the loss is {v} (diverged); lower the learning rate", state.step));
+            return Err(TrainError::Diverged { step: state.step, loss: v });
         }
-        let grads = GradientsParams::from_grads(l.backward(), &model);
         model = optim.step(lr, model, grads);
         state.step += 1;
         (sum, n) = (sum + v, n + 1);
@@ -242,7 +343,7 @@ pub fn train(
         if state.step % cfg.log_every.max(1) == 0 {
             last = sum / n as f64;
             let row = serde_json::json!({"kind": "train", "step": state.step, "lr": lr, "loss": last, "steps_per_s": n as f64 / t_log.elapsed().as_secs_f64()});
-            writeln!(log, "{row}").map_err(|e| e.to_string())?;
+            writeln!(log, "{row}").map_err(io(&log_path))?;
             (sum, n, t_log) = (0.0, 0, Instant::now());
         }
         let done = state.step == cfg.max_steps;
@@ -253,20 +354,20 @@ pub fn train(
             let vdev = valid.input1.weight.device();
             let vals: Vec<f64> = (0..8)
                 .map(|_| {
-                    loss(&valid, &schedule, cache, val, &val_buckets, cfg, &mut vr, &vdev)
-                        .map(|t| t.into_scalar::<f32>() as f64)
+                    let d = draw(&schedule, cache, val, &val_buckets, cfg, &mut vr, &vdev)?;
+                    Ok::<_, TrainError>(loss(&valid, d, cfg.denoiser.latent_dim, &vdev).into_scalar::<f32>() as f64)
                 })
                 .collect::<Result<_, _>>()?;
             let vloss = vals.iter().sum::<f64>() / vals.len() as f64;
             writeln!(log, "{}", serde_json::json!({"kind": "val", "step": state.step, "loss": vloss}))
-                .map_err(|e| e.to_string())?;
+                .map_err(io(&log_path))?;
             state.best_val = Some(state.best_val.map_or(vloss, |b: f64| b.min(vloss)));
         }
         if done || last_ckpt.elapsed().as_secs_f64() > cfg.checkpoint_minutes * 60.0 {
             state.rng = RngState::of(&rng);
             state.elapsed_s = before + started.elapsed().as_secs_f64();
             save(out_dir, &model, &optim, &state)?;
-            observer.checkpoint(state.step, &model.valid())?;
+            observer.checkpoint(state.step, &model.valid()).map_err(TrainError::Observer)?;
             last_ckpt = Instant::now();
         }
     }

@@ -110,7 +110,7 @@ impl Salad {
             manifest.verify(n, get(n)?)?;
         }
         let vae = Vae::load_bytes(get("vae.bin")?, device)?;
-        let (denoiser, dcfg) = Denoiser::load_bytes(get("denoiser.bin")?, device).map_err(arg)?;
+        let (denoiser, dcfg) = Denoiser::load_bytes(get("denoiser.bin")?, device).map_err(|e| arg(e.to_string()))?;
         if dcfg.latent_dim != vae.config.latent_dim {
             return Err(arg(format!(
                 "the denoiser expects {}-channel latents, the VAE makes {}",

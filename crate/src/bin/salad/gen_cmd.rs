@@ -47,13 +47,13 @@ pub fn text_files(src: &Path, cache: &Path) -> Result<BTreeMap<String, Vec<u8>>,
 
 pub fn init(a: InitArgs) -> Result<(), String> {
     let dev = burn::tensor::Device::flex();
-    let dcfg = DenoiserConfig::preset(a.preset.as_str())?;
+    let dcfg = DenoiserConfig::preset(a.preset.as_str()).map_err(|e| e.to_string())?;
     let vcfg = if a.preset == Preset::Paper { VaeConfig::paper() } else { VaeConfig::web() };
     let vae = Vae::new(&vcfg, &dev).map_err(|e| e.to_string())?;
-    let den = dcfg.init(&dev)?;
+    let den = dcfg.init(&dev).map_err(|e| e.to_string())?;
     let mut files = text_files(&a.text_encoder, &a.text_encoder.join("served"))?;
     files.insert("vae.bin".into(), vae.to_bytes().map_err(|e| e.to_string())?);
-    files.insert("denoiser.bin".into(), den.to_bytes(&dcfg)?);
+    files.insert("denoiser.bin".into(), den.to_bytes(&dcfg).map_err(|e| e.to_string())?);
     files.insert("Mean.npy".into(), read(&a.dataset.join("Mean.npy"))?);
     files.insert("Std.npy".into(), read(&a.dataset.join("Std.npy"))?);
     write_bundle(
@@ -98,7 +98,7 @@ pub fn bundle(a: BundleArgs) -> Result<(), String> {
         .map_err(|e| format!("{}: {e}", a.denoiser.display()))?;
     let mut files = text_files(&a.text_encoder, &a.text_encoder.join("served"))?;
     files.insert("vae.bin".into(), vae.to_bytes_as(dtype).map_err(|e| e.to_string())?);
-    files.insert("denoiser.bin".into(), den.to_bytes_as(&dcfg, dtype)?);
+    files.insert("denoiser.bin".into(), den.to_bytes_as(&dcfg, dtype).map_err(|e| e.to_string())?);
     files.insert("Mean.npy".into(), read(&a.dataset.join("Mean.npy"))?);
     files.insert("Std.npy".into(), read(&a.dataset.join("Std.npy"))?);
     let total: usize = files.values().map(Vec::len).sum();

@@ -134,6 +134,10 @@ pub struct DenoiserArgs {
     /// reaches past this (max |mu| + 3 sigma; the prior's is about 3).
     #[arg(long, default_value_t = 50.0)]
     pub max_latent: f32,
+    /// Step with burn's autodiff instead of the hand-written backward (which
+    /// runs on the flex backend, about three times as fast; docs/benchmarks.md).
+    #[arg(long)]
+    pub autodiff: bool,
 }
 
 /// Prompts rendered at checkpoints: two phrased like the captions, one not.
@@ -199,7 +203,7 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
     use salad::denoiser::{data::encode_clips, DenoiserConfig};
     use salad::text::cache::{CacheDType, FeatureCache};
     use salad::text::weights::{MANIFEST_FILE, TOKENIZER_FILE, WEIGHTS_F16_FILE};
-    let dcfg = DenoiserConfig::preset(a.preset.as_str())?;
+    let dcfg = DenoiserConfig::preset(a.preset.as_str()).map_err(|e| e.to_string())?;
     let device = a.backend.device();
     let train_set = load_split(&a.dataset, "train", 1)?;
     let val_set = load_split(&a.dataset, "val", 1)?;
@@ -257,6 +261,7 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
         checkpoint_minutes: a.checkpoint_minutes,
         val_every: a.val_every,
         init: carried_init(&a.out, a.init.clone(), a.resume),
+        hand_backward: !a.autodiff,
         ..DenoiserTrainConfig::default()
     };
     std::fs::write(a.out.join("train_config.json"), serde_json::to_vec_pretty(&cfg).unwrap())
@@ -275,7 +280,8 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
         every: a.sample_every,
         last: None,
     };
-    let last = train(&device.autodiff(), &cfg, &train_lat, &val_lat, &cache, &a.out, a.resume, &mut observer)?;
+    let last = train(&device.autodiff(), &cfg, &train_lat, &val_lat, &cache, &a.out, a.resume, &mut observer)
+        .map_err(|e| e.to_string())?;
     bar.finish();
     println!("final training loss {last:.4}");
     if let Some(dir) = &a.bundle {
