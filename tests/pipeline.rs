@@ -310,6 +310,18 @@ fn train_losses(d: &std::path::Path) -> Vec<f64> {
 struct Quiet;
 impl salad::denoiser::train::TrainObserver for Quiet {}
 
+/// The tiny denoiser without dropout, batches of 3 from one length bucket, lr 2e-3.
+fn tiny_train_config() -> salad::denoiser::train::DenoiserTrainConfig {
+    salad::denoiser::train::DenoiserTrainConfig {
+        denoiser: DenoiserConfig { dropout: 0.0, ..small_config() },
+        batch_size: 3,
+        lr: 2e-3,
+        warmup_steps: 1,
+        length_buckets: 1,
+        ..Default::default()
+    }
+}
+
 /// The hand-written backward and burn's autodiff train alike: 50 fixed-seed
 /// steps give the same loss curve (no dropout, so the runs see the same numbers).
 #[test]
@@ -317,17 +329,12 @@ fn hand_written_and_autodiff_training_give_the_same_loss_curve() {
     use salad::denoiser::train::{train, DenoiserTrainConfig};
     let (cache, clips) = tiny_latents();
     let cfg = DenoiserTrainConfig {
-        denoiser: DenoiserConfig { dropout: 0.0, ..small_config() },
-        batch_size: 3,
         max_steps: 50,
-        lr: 2e-3,
-        warmup_steps: 1,
         val_every: 0,
         log_every: 5,
         checkpoint_minutes: 1e9,
-        length_buckets: 1,
         cond_drop: 0.0,
-        ..DenoiserTrainConfig::default()
+        ..tiny_train_config()
     };
     let dev = Device::flex().autodiff();
     // Both start from one weights file: the device's random stream is shared with tests running beside.
@@ -358,16 +365,11 @@ fn denoiser_training_learns_resumes_and_fine_tunes() {
     use salad::denoiser::train::{train, DenoiserTrainConfig, TrainError};
     let (cache, clips) = tiny_latents();
     let cfg = DenoiserTrainConfig {
-        denoiser: DenoiserConfig { dropout: 0.0, ..small_config() },
-        batch_size: 3,
         max_steps: 200,
-        lr: 2e-3,
-        warmup_steps: 1,
         val_every: 50,
         log_every: 50,
         checkpoint_minutes: 0.0,
-        length_buckets: 1,
-        ..DenoiserTrainConfig::default()
+        ..tiny_train_config()
     };
     let dir = std::env::temp_dir().join(format!("salad-denoiser-train-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();

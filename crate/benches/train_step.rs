@@ -72,7 +72,6 @@ fn denoiser_step(cfg: &DenoiserConfig, frames: usize, steps: usize) -> (f64, f64
     };
     let t: Vec<usize> = (0..BATCH).map(|i| (i * 997) % 1000).collect();
     let engine = std::env::var("SALAD_BENCH_BURN").is_err();
-    let split = std::env::var("SALAD_BENCH_SPLIT").is_ok();
     let (xs, ts, texts) = (values(x.clone()), values(target.clone()), values(cond.text.clone()));
     let mut seed = 0u64;
     let secs = median_s(steps, || {
@@ -87,22 +86,13 @@ fn denoiser_step(cfg: &DenoiserConfig, frames: usize, steps: usize) -> (f64, f64
                 frames,
             };
             seed += 1;
-            let t0 = Instant::now();
-            let g = loss_and_grads(&net, &batch, seed, &Device::flex()).expect("batch").1;
-            if split {
-                eprintln!("loss and gradients {:.3} s", t0.elapsed().as_secs_f64());
-            }
-            g
+            loss_and_grads(&net, &batch, seed, &Device::flex()).expect("batch").1
         } else {
             let pred = net.forward(x.clone(), &t, &cond, &mut NoControl);
             let loss = (pred - target.clone()).powi_scalar(2).mean();
             GradientsParams::from_grads(loss.backward(), &net)
         };
-        let t0 = Instant::now();
         net = optim.step(1e-4, net.clone(), grads);
-        if split {
-            eprintln!("optimiser {:.3} s", t0.elapsed().as_secs_f64());
-        }
     });
     // Forward + backward ≈ 3 × the forward's matmul FLOPs.
     let flops = 3.0 * BATCH as f64 * cfg.matmul_flops(frames, TEXT_LEN);
@@ -148,10 +138,15 @@ fn torch(shape: &str, steps: usize) -> Option<(f64, f64)> {
         eprintln!("torch reference for {shape} failed:\n{}", String::from_utf8_lossy(&out.stderr));
         return None;
     }
-    let text = String::from_utf8_lossy(&out.stdout);
-    let line = text.lines().find_map(|l| l.strip_prefix("RESULT "))?;
-    let v: Vec<f64> = line.split_whitespace().skip(1).filter_map(|x| x.parse().ok()).collect();
+    let v = result_numbers(&out.stdout)?;
     Some((*v.first()?, *v.get(1)?))
+}
+
+/// The numbers of the `RESULT shape n1 n2 …` line of a program's output.
+fn result_numbers(stdout: &[u8]) -> Option<Vec<f64>> {
+    let text = String::from_utf8_lossy(stdout);
+    let line = text.lines().find_map(|l| l.strip_prefix("RESULT "))?;
+    Some(line.split_whitespace().skip(1).filter_map(|x| x.parse().ok()).collect())
 }
 
 fn main() {
@@ -178,12 +173,10 @@ fn main() {
             .args(["--child", shape, "--steps", &steps.to_string()])
             .output()
             .expect("run the benchmark's own child");
-        let text = String::from_utf8_lossy(&out.stdout);
-        let Some(line) = text.lines().find_map(|l| l.strip_prefix("RESULT ")) else {
+        let Some(v) = result_numbers(&out.stdout).filter(|v| !v.is_empty()) else {
             eprintln!("{shape}: no result\n{}", String::from_utf8_lossy(&out.stderr));
             continue;
         };
-        let v: Vec<f64> = line.split_whitespace().skip(1).filter_map(|x| x.parse().ok()).collect();
         let (secs, gflops, mb) = (v[0], v.get(1).copied().unwrap_or(f64::NAN), v.get(2).copied().unwrap_or(f64::NAN));
         let reference = if with_torch { torch(shape, steps) } else { None };
         let (ts, tmb, ratio) = match reference {

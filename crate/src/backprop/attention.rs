@@ -32,6 +32,7 @@ pub struct Groups {
     offsets: Vec<usize>,
     total: usize,
     max_queries: usize,
+    max_keys: usize,
 }
 
 impl Groups {
@@ -43,8 +44,15 @@ impl Groups {
             offsets.push(total);
             total += heads * q.len * k.len;
         }
-        let max_queries = queries.iter().map(|r| r.len).max().unwrap_or(0);
-        Groups { queries, keys, offsets, total, max_queries }
+        let longest = |rows: &[Rows]| rows.iter().map(|r| r.len).max().unwrap_or(0);
+        let (max_queries, max_keys) = (longest(&queries), longest(&keys));
+        Groups { queries, keys, offsets, total, max_queries, max_keys }
+    }
+
+    /// Floats of one task's scratch: a head's transposed keys (`hd` × keys)
+    /// or its dropped weights (queries × keys).
+    fn scratch(&self, hd: usize) -> usize {
+        self.max_keys * hd.max(self.max_queries)
     }
 }
 
@@ -169,7 +177,7 @@ unsafe fn gemm_strided(
     }
 }
 
-/// Row-wise softmax of `s` [lq, lk] in place, after scaling by `scale`.
+/// Row-wise softmax of `s` [lq, lk] in place (the scores come scaled from the GEMM).
 #[inline(always)]
 fn softmax_rows(s: &mut [f32], lk: usize) {
     for row in s.chunks_exact_mut(lk) {
@@ -206,9 +214,8 @@ pub fn forward(
     let mut out = vec![0f32; q.len()];
     let mut probs = vec![0f32; groups.total];
     let (o_ptr, p_ptr) = (Shared(out.as_mut_ptr()), Shared(probs.as_mut_ptr()));
-    let max_keys = groups.keys.iter().map(|r| r.len).max().unwrap_or(0);
     (0..groups.queries.len()).into_par_iter().for_each_init(
-        || vec![0f32; hd * max_keys.max(groups.max_queries * max_keys)],
+        || vec![0f32; groups.scratch(hd)],
         |kt, g| {
             let (qr, kr, off) = (groups.queries[g], groups.keys[g], groups.offsets[g]);
             if qr.len >= GEMM_FROM.0 && kr.len >= GEMM_FROM.1 {
@@ -296,14 +303,8 @@ pub fn backward(
     let scale = 1.0 / (hd as f32).sqrt();
     let (mut dq, mut dk, mut dv) = (vec![0f32; q.len()], vec![0f32; k.len()], vec![0f32; v.len()]);
     let (dq_ptr, dk_ptr, dv_ptr) = (Shared(dq.as_mut_ptr()), Shared(dk.as_mut_ptr()), Shared(dv.as_mut_ptr()));
-    let max_keys = groups.keys.iter().map(|r| r.len).max().unwrap_or(0);
     (0..groups.queries.len()).into_par_iter().for_each_init(
-        || {
-            (
-                vec![0f32; hd * max_keys.max(groups.max_queries * max_keys)],
-                vec![0f32; groups.max_queries.max(1) * max_keys],
-            )
-        },
+        || (vec![0f32; groups.scratch(hd)], vec![0f32; groups.max_queries.max(1) * groups.max_keys]),
         |(vt, ds), g| {
             let (qr, kr, off) = (groups.queries[g], groups.keys[g], groups.offsets[g]);
             if qr.len >= GEMM_FROM.0 && kr.len >= GEMM_FROM.1 {

@@ -153,9 +153,8 @@ fn hand_written(cfg: &DenoiserTrainConfig, device: &Device) -> bool {
 /// One step's loss and gradients by the hand-written backward: the same
 /// loss as [`loss`], the gradients on the inner (plain) device.
 fn hand_written_step(model: &Denoiser, d: Draw, seed: u64) -> Result<(f64, GradientsParams), TrainError> {
-    let values = |t: Tensor<4>| t.into_data().try_into_vec::<f32>().map_err(|e| TrainError::Data(format!("{e:?}")));
-    let text = values_of(d.cond.text)?;
-    let (x, target) = (values(d.x_t.clone())?, values(d.target)?);
+    let frames = d.x_t.dims()[1];
+    let (x, target, text) = (values_of(d.x_t)?, values_of(d.target)?, values_of(d.cond.text)?);
     let batch = crate::backprop::Batch {
         x: &x,
         target: &target,
@@ -163,7 +162,7 @@ fn hand_written_step(model: &Denoiser, d: Draw, seed: u64) -> Result<(f64, Gradi
         text: &text,
         text_lengths: &d.cond.text_lengths,
         motion_lengths: &d.cond.motion_lengths,
-        frames: d.x_t.dims()[1],
+        frames,
     };
     Ok(crate::backprop::loss_and_grads(model, &batch, seed, &Device::flex())?)
 }
@@ -322,10 +321,11 @@ pub fn train(
     let (started, before) = (Instant::now(), state.elapsed_s);
     let (mut last_ckpt, mut t_log, mut sum, mut n) = (Instant::now(), Instant::now(), 0f64, 0usize);
     let mut last = f64::NAN;
+    let hand = hand_written(cfg, device);
     while state.step < cfg.max_steps {
         let lr = cfg.lr_at(state.step);
         let d = draw(&schedule, cache, train, &train_buckets, cfg, &mut rng, device)?;
-        let (v, grads) = if hand_written(cfg, device) {
+        let (v, grads) = if hand {
             // Dropout masks from the step, not the batch stream: both paths draw the same batches.
             let seed = cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ state.step as u64;
             hand_written_step(&model, d, seed)?
