@@ -2,6 +2,7 @@
 //! the shared motion capture, captions, and the dataset builder.
 
 pub mod amc;
+pub mod balance;
 pub mod builder;
 pub mod captions;
 pub mod convert;

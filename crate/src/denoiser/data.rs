@@ -21,6 +21,8 @@ pub struct LatentClip {
     pub mu: Vec<f32>,
     pub logvar: Vec<f32>,
     pub captions: Vec<String>,
+    /// Relative chance of being drawn ([`crate::data::balance`]); 1 for every clip draws uniformly.
+    pub weight: f64,
 }
 
 impl LatentClip {
@@ -66,6 +68,7 @@ pub fn encode_clips(
                 mu: v(mu)?,
                 logvar: v(logvar)?,
                 captions: c.captions.iter().map(|l| l.caption.clone()).collect(),
+                weight: 1.0,
             })
         })
         .collect()
@@ -113,10 +116,30 @@ pub struct Batch {
 }
 
 /// Clips grouped by length into equal-sized buckets: a batch drawn from one
-/// bucket pads little (a batch is as long as its longest clip), and with
-/// equal bucket sizes every clip stays equally likely.
+/// bucket pads little (a batch is as long as its longest clip). A bucket is
+/// drawn by its clips' summed weight and a clip within it by its own, so
+/// every clip is drawn in proportion to its [`LatentClip::weight`].
 pub struct LengthBuckets {
     buckets: Vec<Vec<usize>>,
+    /// Running sums of the clip weights in each bucket, and of the buckets'
+    /// totals; both empty when all weights are equal.
+    cumulative: Vec<Vec<f64>>,
+    bucket_sums: Vec<f64>,
+}
+
+/// Running sums of non-negative weights.
+fn running_sums(w: impl Iterator<Item = f64>) -> Vec<f64> {
+    w.scan(0.0, |acc, x| {
+        *acc += x.max(0.0);
+        Some(*acc)
+    })
+    .collect()
+}
+
+/// The index drawn by a uniform point `u` in [0, 1) over running sums.
+fn first_past(sums: &[f64], u: f64) -> usize {
+    let r = u * sums.last().copied().unwrap_or(0.0);
+    sums.partition_point(|&s| s <= r).min(sums.len().saturating_sub(1))
 }
 
 impl LengthBuckets {
@@ -125,19 +148,32 @@ impl LengthBuckets {
         order.sort_by_key(|&i| clips[i].frames);
         let n = n.clamp(1, clips.len().max(1));
         let size = order.len().div_ceil(n).max(1);
-        LengthBuckets { buckets: order.chunks(size).map(<[usize]>::to_vec).collect() }
+        let buckets: Vec<Vec<usize>> = order.chunks(size).map(<[usize]>::to_vec).collect();
+        let uniform = clips.windows(2).all(|w| w[0].weight == w[1].weight);
+        let cumulative: Vec<Vec<f64>> = if uniform {
+            Vec::new()
+        } else {
+            buckets.iter().map(|b| running_sums(b.iter().map(|&i| clips[i].weight))).collect()
+        };
+        let bucket_sums = running_sums(cumulative.iter().map(|c| c.last().copied().unwrap_or(0.0)));
+        LengthBuckets { buckets, cumulative, bucket_sums }
     }
 
-    /// `b` clip indices from one random bucket (weighted by its size).
+    /// `b` clip indices from one random bucket (weighted by its size, or by its clips' weights).
     pub fn pick(&self, b: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
-        let total: usize = self.buckets.iter().map(Vec::len).sum();
-        let (mut r, mut k) = (rng.random_range(0..total.max(1)), 0);
-        while k + 1 < self.buckets.len() && r >= self.buckets[k].len() {
-            r -= self.buckets[k].len();
-            k += 1;
+        if self.cumulative.is_empty() {
+            let total: usize = self.buckets.iter().map(Vec::len).sum();
+            let (mut r, mut k) = (rng.random_range(0..total.max(1)), 0);
+            while k + 1 < self.buckets.len() && r >= self.buckets[k].len() {
+                r -= self.buckets[k].len();
+                k += 1;
+            }
+            let bucket = &self.buckets[k];
+            return (0..b).map(|_| bucket[rng.random_range(0..bucket.len())]).collect();
         }
-        let bucket = &self.buckets[k];
-        (0..b).map(|_| bucket[rng.random_range(0..bucket.len())]).collect()
+        let k = first_past(&self.bucket_sums, rng.random());
+        let (bucket, sums) = (&self.buckets[k], &self.cumulative[k]);
+        (0..b).map(|_| bucket[first_past(sums, rng.random())]).collect()
     }
 }
 
@@ -198,6 +234,7 @@ mod tests {
 
     fn clip(frames: usize) -> LatentClip {
         LatentClip {
+            weight: 1.0,
             frames,
             mu: vec![0.0; frames * 7],
             logvar: vec![0.0; frames * 7],
@@ -241,5 +278,32 @@ mod tests {
         let b = sample_batch(&clips, &buckets, 3, 1, 0.0, &mut rng, &Device::default());
         assert_eq!(b.z.dims()[0], 3);
         assert_eq!(b.z.dims()[1], *b.lengths.iter().max().unwrap());
+    }
+
+    #[test]
+    fn weighted_buckets_draw_each_clip_in_proportion_to_its_weight() {
+        // Clips 0..20 weigh 1, 20..40 weigh 3, clip 5 weighs 0 and is never drawn.
+        let mut clips: Vec<LatentClip> = (10..50).map(clip).collect();
+        for (i, c) in clips.iter_mut().enumerate() {
+            c.weight = if i == 5 {
+                0.0
+            } else if i < 20 {
+                1.0
+            } else {
+                3.0
+            };
+        }
+        let buckets = LengthBuckets::new(&clips, 4);
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let mut seen = vec![0usize; clips.len()];
+        for _ in 0..4000 {
+            buckets.pick(4, &mut rng).iter().for_each(|&i| seen[i] += 1);
+        }
+        assert_eq!(seen[5], 0);
+        let (light, heavy): (usize, usize) = (seen[..20].iter().sum(), seen[20..].iter().sum());
+        // Expected shares 19 : 60 of 16,000 picks.
+        let share = heavy as f64 / (light + heavy) as f64;
+        assert!((share - 60.0 / 79.0).abs() < 0.03, "heavy share {share}");
+        assert!(seen[20..].iter().all(|&n| (380..860).contains(&n)), "{seen:?}");
     }
 }

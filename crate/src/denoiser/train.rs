@@ -47,6 +47,10 @@ pub struct DenoiserTrainConfig {
     /// everywhere when false.
     #[serde(default = "yes")]
     pub hand_backward: bool,
+    /// How the caller weighted the training clips ([`super::data::LatentClip::weight`]),
+    /// recorded so that a run says how it drew its batches.
+    #[serde(default)]
+    pub balance: crate::data::balance::Balance,
 }
 
 fn yes() -> bool {
@@ -72,6 +76,7 @@ impl Default for DenoiserTrainConfig {
             length_buckets: 8,
             init: None,
             hand_backward: true,
+            balance: Default::default(),
         }
     }
 }

@@ -7,6 +7,7 @@ use salad::data::loader::{label_of, load_labels, load_split};
 use salad::evaluation::families::{measures, parse_families, Family, Measures, BUILTIN_FAMILIES};
 use salad::motion::recover_from_ric;
 use salad::pipeline::{GenerateRequest, Salad};
+use salad::vae::reconstruct;
 use std::path::PathBuf;
 
 #[derive(Args)]
@@ -25,13 +26,19 @@ pub struct FamiliesArgs {
     /// Seeds per prompt.
     #[arg(long, default_value_t = 2)]
     pub seeds: u64,
-    /// Generated length in seconds.
-    #[arg(long, default_value_t = 6.0)]
-    pub seconds: f64,
+    /// Generated length in seconds; by default the median length of the
+    /// family's real clips (as the standard evaluation generates at the
+    /// ground-truth lengths), 6 s for a family without real clips.
+    #[arg(long)]
+    pub seconds: Option<f64>,
     #[arg(long, default_value_t = 25)]
     pub steps: usize,
     #[arg(long, default_value_t = salad::pipeline::DEFAULT_GUIDANCE)]
     pub guidance: f64,
+    /// Also check the real clips as the bundle's VAE reconstructs them (posterior
+    /// mean, no foot lock): a family the VAE cannot represent cannot be generated.
+    #[arg(long, requires = "model")]
+    pub reconstruct: bool,
     /// Print the real clips' distribution of each checked measure.
     #[arg(long)]
     pub distribution: bool,
@@ -71,13 +78,46 @@ pub fn families(a: FamiliesArgs) -> Result<(), String> {
         Some(dir) => Some(Salad::load_dir(dir, &burn::tensor::Device::flex()).map_err(|e| e.to_string())?),
         None => None,
     };
-    let frames = ((a.seconds * 20.0).round() as usize / 4) * 4;
-    let mut table =
-        vec!["| family | real clips | real pass | generated pass |".to_string(), "|---|---|---|---|".to_string()];
+    // Reconstructions of the real clips, in the same order as `real`.
+    let recon: Option<Vec<Measures>> = match (&model, a.reconstruct) {
+        (Some(s), true) => Some(
+            set.clips
+                .iter()
+                .map(|c| {
+                    let r = reconstruct(&s.vae, &c.features, &s.normalizer).map_err(|e| format!("{}: {e}", c.name))?;
+                    Ok(measures(&recover_from_ric(&r, 22), 20.0))
+                })
+                .collect::<Result<_, String>>()?,
+        ),
+        _ => None,
+    };
+    let mut table = if recon.is_some() {
+        vec![
+            "| family | real clips | seconds | real pass | reconstructed pass | generated pass |".to_string(),
+            "|---|---|---|---|---|---|".to_string(),
+        ]
+    } else {
+        vec![
+            "| family | real clips | seconds | real pass | generated pass |".to_string(),
+            "|---|---|---|---|---|".to_string(),
+        ]
+    };
     let mut json = Vec::new();
-    let (mut real_rates, mut gen_rates) = (Vec::new(), Vec::new());
+    let (mut real_rates, mut recon_rates, mut gen_rates) = (Vec::new(), Vec::new(), Vec::new());
     for f in &fams {
-        let mine: Vec<&(String, String, Measures)> = real.iter().filter(|(n, l, _)| f.contains(n, l)).collect();
+        let idx: Vec<usize> = (0..real.len()).filter(|&i| f.contains(&real[i].0, &real[i].1)).collect();
+        let mine: Vec<&(String, String, Measures)> = idx.iter().map(|&i| &real[i]).collect();
+        let recon_rate = recon.as_ref().map(|r| {
+            let pass = idx.iter().filter(|&&i| f.passes(&r[i])).count();
+            if idx.is_empty() {
+                f64::NAN
+            } else {
+                pass as f64 / idx.len() as f64
+            }
+        });
+        if let Some(r) = recon_rate.filter(|r| r.is_finite()) {
+            recon_rates.push(r);
+        }
         let real_pass = mine.iter().filter(|(_, _, m)| f.passes(m)).count();
         let real_rate = if mine.is_empty() { f64::NAN } else { real_pass as f64 / mine.len() as f64 };
         if a.distribution {
@@ -102,6 +142,12 @@ pub fn families(a: FamiliesArgs) -> Result<(), String> {
                 println!("{:20} failing real clips: {}", f.name, failing.join(", "));
             }
         }
+        let mut lengths: Vec<usize> = idx.iter().map(|&i| set.clips[i].features.frames()).collect();
+        lengths.sort_unstable();
+        let seconds =
+            a.seconds.unwrap_or(if lengths.is_empty() { 6.0 } else { lengths[lengths.len() / 2] as f64 / 20.0 });
+        let limits = salad::pipeline::Limits::default();
+        let frames = (((seconds * 20.0).round() as usize / 4) * 4).clamp(limits.min_frames, limits.max_frames);
         let mut gen_cell = "-".to_string();
         let mut gen_rate = f64::NAN;
         if let Some(s) = model.as_mut() {
@@ -128,17 +174,28 @@ pub fn families(a: FamiliesArgs) -> Result<(), String> {
         if !mine.is_empty() {
             real_rates.push(real_rate);
         }
+        let pct_cell = |r: f64| if r.is_finite() { format!("{:.0} %", 100.0 * r) } else { "-".into() };
+        let recon_cell = recon_rate.map(|r| format!(" {} |", pct_cell(r))).unwrap_or_default();
         table.push(format!(
-            "| {} | {} | {} | {gen_cell} |",
+            "| {} | {} | {:.1} | {} |{recon_cell} {gen_cell} |",
             f.name,
             mine.len(),
-            if mine.is_empty() { "-".into() } else { format!("{:.0} %", 100.0 * real_rate) }
+            frames as f64 / 20.0,
+            pct_cell(real_rate)
         ));
-        json.push(serde_json::json!({ "family": f.name, "real_clips": mine.len(), "real_pass": real_rate, "generated_pass": gen_rate }));
+        json.push(serde_json::json!({
+            "family": f.name,
+            "real_clips": mine.len(),
+            "seconds": frames as f64 / 20.0,
+            "real_pass": real_rate,
+            "reconstructed_pass": recon_rate,
+            "generated_pass": gen_rate,
+        }));
     }
     let avg = |v: &[f64]| if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 };
+    let recon_mean = if recon.is_some() { format!(" {:.0} % |", 100.0 * avg(&recon_rates)) } else { String::new() };
     table.push(format!(
-        "| mean over families | {} | {:.0} % | {} |",
+        "| mean over families | {} | | {:.0} % |{recon_mean} {} |",
         real.len(),
         100.0 * avg(&real_rates),
         if gen_rates.is_empty() { "-".into() } else { format!("{:.0} %", 100.0 * avg(&gen_rates)) }

@@ -138,6 +138,14 @@ pub struct DenoiserArgs {
     /// runs on the flex backend, about three times as fast; docs/benchmarks.md).
     #[arg(long)]
     pub autodiff: bool,
+    /// Draw a source of n clips in proportion to n^(1-S) (0: uniform over
+    /// clips, 1: every source the same share; data::balance).
+    #[arg(long, default_value_t = 0.0)]
+    pub balance_source: f64,
+    /// Then a label of n clips within it in proportion to n^(1-L) (1: every
+    /// label of the source the same share), then one of its clips.
+    #[arg(long, default_value_t = 0.0)]
+    pub balance_label: f64,
 }
 
 /// Prompts rendered at checkpoints: two phrased like the captions, one not.
@@ -233,8 +241,29 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
         }
     };
     let norm = &train_set.normalizer;
-    let (train_lat, train_names, dropped) =
+    let (mut train_lat, train_names, dropped) =
         far_posteriors_out(encode_clips(&vae, &train_set.clips, norm, &device)?, &train_set.clips, a.max_latent);
+    let balance = salad::data::balance::Balance { source: a.balance_source, label: a.balance_label };
+    if !balance.is_uniform() {
+        let labels = salad::data::loader::load_labels(&a.dataset)?;
+        let names: Vec<&str> = train_names.iter().map(String::as_str).collect();
+        let weights = balance.weights(&names, &labels).map_err(|e| e.to_string())?;
+        for (clip, w) in train_lat.iter_mut().zip(&weights) {
+            clip.weight = *w;
+        }
+        let total: f64 = weights.iter().sum();
+        let mut shares: std::collections::BTreeMap<&str, f64> = Default::default();
+        for (n, w) in names.iter().zip(&weights) {
+            *shares.entry(salad::data::balance::source_of(n)).or_default() += w / total;
+        }
+        let shares: Vec<String> = shares.iter().map(|(s, f)| format!("{s} {:.0} %", 100.0 * f)).collect();
+        println!(
+            "balanced draws (source power {}, label power {}): {}",
+            balance.source,
+            balance.label,
+            shares.join(", ")
+        );
+    }
     let (val_lat, _, val_dropped) =
         far_posteriors_out(encode_clips(&vae, &val_set.clips, norm, &device)?, &val_set.clips, a.max_latent);
     let stats = salad::denoiser::data::LatentStats::of(&train_lat, 3);
@@ -262,6 +291,7 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
         val_every: a.val_every,
         init: carried_init(&a.out, a.init.clone(), a.resume),
         hand_backward: !a.autodiff,
+        balance,
         ..DenoiserTrainConfig::default()
     };
     std::fs::write(a.out.join("train_config.json"), serde_json::to_vec_pretty(&cfg).unwrap())
