@@ -4,8 +4,12 @@
 //! edit cond]`, so every map of the source is at hand when the same map of
 //! the edit is computed: nothing is stored across steps or layers.
 //! Only the edited conditional branch is changed; it keeps its own values V.
+//! Where an edit needs the target's own maps M* (refinement's new tokens, a
+//! word swap after τ while self-attention is still injected), a third, free
+//! branch runs beside: the edited latent under the target prompt with nothing
+//! injected, as the official `edit()` takes M* from a separate guided pass.
 //! The controller watches the conditional half alone, so it sees either the
-//! whole batch or `[source cond, edit cond]`: the last two blocks.
+//! whole batch or `[source cond, edit cond(, free cond)]`: the last blocks.
 
 use crate::denoiser::{AttentionController, AttnKind, AttnSite, Watched};
 use crate::skeleton::topology::BODY_PART_MIRROR;
@@ -69,6 +73,20 @@ pub enum CrossEdit {
     },
 }
 
+impl CrossEdit {
+    /// Whether the edit reads M*, the target's maps with nothing injected, at a
+    /// step where the edited branch's own maps are not that: refinement's new
+    /// tokens at every step; a word swap after τ while the source's
+    /// self-attention is still injected. The other edits read only the source.
+    pub fn needs_free_branch(&self, self_attn_fraction: f64) -> bool {
+        match self {
+            CrossEdit::Refine { .. } => true,
+            CrossEdit::WordSwap { fraction, .. } => self_attn_fraction > *fraction,
+            CrossEdit::Reweight { .. } | CrossEdit::Mirror { .. } => false,
+        }
+    }
+}
+
 pub struct EditController {
     pub cross: CrossEdit,
     /// Source self-attention maps are injected for this fraction of the steps.
@@ -78,6 +96,8 @@ pub struct EditController {
     pub steps: usize,
     /// Latent frames T of the generations (the rows of a skeletal map).
     pub frames: usize,
+    /// A free branch (M*) follows the edited one in each half of the batch.
+    pub free: bool,
     /// Running sum of cross maps (averaged over heads) of source and edit, [T·7, L] each.
     pub heat: [Option<Tensor<2>>; 2],
     pub heat_count: usize,
@@ -85,14 +105,21 @@ pub struct EditController {
 
 impl EditController {
     pub fn new(cross: CrossEdit, self_attn_fraction: f64, steps: usize, frames: usize) -> Self {
-        EditController { cross, self_attn_fraction, step: 0, steps, frames, heat: [None, None], heat_count: 0 }
+        let free = cross.needs_free_branch(self_attn_fraction);
+        EditController { cross, self_attn_fraction, step: 0, steps, frames, free, heat: [None, None], heat_count: 0 }
+    }
+
+    /// Generations in each half of the lockstep batch: source, edit and the free branch if any.
+    pub fn generations(&self) -> usize {
+        2 + self.free as usize
     }
 
     fn fraction(&self) -> f64 {
         self.step as f64 / self.steps.max(1) as f64
     }
 
-    /// The edited conditional block of a cross map from the source's and its own.
+    /// The edited conditional block of a cross map from the source's and M*
+    /// (the free branch's, or the edited branch's own where they are the same).
     pub fn edit_cross(&self, src: Tensor<4>, own: Tensor<4>) -> Tensor<4> {
         let device = src.device();
         match &self.cross {
@@ -139,8 +166,9 @@ pub fn mirror_rows(w: Tensor<4>, mode: MirrorMode) -> Tensor<4> {
     w.select(2, idx)
 }
 
-/// Split a lockstep map along the batch into its blocks: four for the whole
-/// batch, two for its conditional half. Source cond and edit cond are the last two.
+/// Split a lockstep map along the batch into its blocks: 2n for the whole
+/// batch of n generations, n for its conditional half; the conditional
+/// source, edit and free blocks are the last n.
 fn blocks(w: Tensor<4>, rows_per_block: usize) -> Vec<Tensor<4>> {
     let n = w.dims()[0] / rows_per_block.max(1);
     w.chunk(n.max(1), 0)
@@ -155,10 +183,11 @@ impl AttentionController for EditController {
             AttnKind::Cross => 1,
         };
         let mut b = blocks(w, rows);
-        if b.len() < 2 {
+        let n = self.generations();
+        if b.len() < n {
             return Tensor::cat(b, 0); // not a lockstep batch: nothing to edit
         }
-        let (s, e) = (b.len() - 2, b.len() - 1);
+        let (s, e) = (b.len() - n, b.len() - n + 1);
         match site.kind {
             AttnKind::Temporal | AttnKind::Skeletal => {
                 if self.fraction() < self.self_attn_fraction {
@@ -166,7 +195,8 @@ impl AttentionController for EditController {
                 }
             }
             AttnKind::Cross => {
-                b[e] = self.edit_cross(b[s].clone(), b[e].clone());
+                let own = if self.free { b[e + 1].clone() } else { b[e].clone() };
+                b[e] = self.edit_cross(b[s].clone(), own);
                 for (k, blk) in [(0, &b[s]), (1, &b[e])] {
                     let m = blk.clone().mean_dim(1).squeeze_dims::<2>(&[0, 1]);
                     self.heat[k] = Some(match self.heat[k].take() {
@@ -180,7 +210,7 @@ impl AttentionController for EditController {
         Tensor::cat(b, 0)
     }
 
-    /// It changes only the edit's conditional rows, from the source's.
+    /// It changes only the edit's conditional rows, from the source's (and the free branch's).
     fn watched(&self) -> Watched {
         Watched::CondHalf
     }
@@ -271,6 +301,35 @@ mod tests {
         assert_eq!(e(out.clone().narrow(3, 0, 2), src.clone().narrow(3, 0, 2)), 0.0);
         assert_eq!(e(out.clone().narrow(3, 2, 1), own.narrow(3, 2, 1)), 0.0);
         assert_eq!(e(out.narrow(3, 3, 2), src.narrow(3, 2, 2)), 0.0);
+    }
+
+    #[test]
+    fn only_edits_that_read_target_maps_run_a_free_branch() {
+        let columns: Vec<Vec<(usize, f32)>> = (0..5).map(|j| vec![(j, 1.0)]).collect();
+        let swap = CrossEdit::WordSwap { fraction: 0.2, columns };
+        assert!(!swap.needs_free_branch(0.2), "after tau nothing is injected: own maps are M*");
+        assert!(swap.needs_free_branch(0.5), "self-attention injected past tau");
+        assert!(CrossEdit::Refine { map: vec![] }.needs_free_branch(0.0));
+        assert!(!CrossEdit::Mirror { mode: MirrorMode::All }.needs_free_branch(1.0));
+        assert!(!CrossEdit::Reweight { tokens: vec![1], scale: 2.0 }.needs_free_branch(1.0));
+    }
+
+    #[test]
+    fn refinement_takes_new_tokens_from_the_free_branch() {
+        // Conditional half [source, edit, free] of a cross map: edit = aligned source columns, new ones from free.
+        let d = Device::default();
+        let (src, own, free) = (map(&d), map(&d), map(&d));
+        let mut c =
+            EditController::new(CrossEdit::Refine { map: vec![Some(0), None, Some(1), Some(2), Some(3)] }, 0.0, 50, 4);
+        assert_eq!(c.generations(), 3);
+        let site = AttnSite { layer: 0, kind: AttnKind::Cross };
+        let out = c.attention(site, Tensor::cat(vec![src.clone(), own.clone(), free.clone()], 0));
+        let e = |a: Tensor<4>, b: Tensor<4>| -> f32 { (a - b).abs().max().into_scalar() };
+        let edited = out.clone().narrow(0, 1, 1);
+        assert_eq!(e(edited.clone().narrow(3, 1, 1), free.clone().narrow(3, 1, 1)), 0.0);
+        assert_eq!(e(edited.narrow(3, 2, 3), src.clone().narrow(3, 1, 3)), 0.0);
+        assert_eq!(e(out.clone().narrow(0, 0, 1), src), 0.0, "the source is left alone");
+        assert_eq!(e(out.narrow(0, 2, 1), free), 0.0, "the free branch is left alone");
     }
 
     #[test]

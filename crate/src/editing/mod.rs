@@ -3,6 +3,8 @@
 
 pub mod align;
 pub mod controller;
+#[cfg(test)]
+mod official;
 
 pub use align::align_tokens;
 pub use controller::{CrossEdit, EditController, HeatMap, MirrorMode};

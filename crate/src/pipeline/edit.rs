@@ -102,10 +102,13 @@ impl Salad {
         let (cross, tgt) = self.plan(&src, &r.edit)?;
         let t = g.frames / 4;
         let ddim = Ddim::new(self.schedule.clone(), g.steps).map_err(SaladError::Argument)?;
-        let uncond = self.text.tokenizer().unconditional();
-        let cond = self.conditioning(vec![uncond.clone(), uncond, src.clone(), tgt.clone()], vec![t; 4])?;
-        let noise = initial_noise(g.seed, t, self.vae.config.latent_dim, &self.device());
         let ctrl = EditController::new(cross, r.self_attn_fraction, g.steps, t);
+        let n = ctrl.generations();
+        let uncond = self.text.tokenizer().unconditional();
+        let mut prompts = vec![uncond; n];
+        prompts.extend([src.clone(), tgt.clone(), tgt.clone()].into_iter().take(n));
+        let cond = self.conditioning(prompts, vec![t; 2 * n])?;
+        let noise = initial_noise(g.seed, t, self.vae.config.latent_dim, &self.device());
         Ok(EditJob { ddim, cond, guidance: g.guidance, zs: noise.clone(), ze: noise, ctrl, src, tgt, next: 0 })
     }
 
@@ -121,8 +124,10 @@ impl Salad {
 /// The source and the edited generation in lockstep, one batch
 /// `[source uncond, edit uncond, source cond, edit cond]` a step: the
 /// controller sees each source map while the same edited map is formed.
-/// The unconditional half is left alone, so natively it runs beside the
-/// conditional one (`Denoiser::forward`).
+/// An edit that reads M* adds a free branch (the edited latent again, under
+/// the target prompt, nothing injected) to each half; its prediction is not
+/// used. The unconditional half is left alone, so natively it runs beside
+/// the conditional one (`Denoiser::forward`).
 pub struct EditJob {
     ddim: Ddim,
     cond: Conditioning,
@@ -140,10 +145,12 @@ impl Job for EditJob {
         let i = self.next;
         self.ctrl.step = i;
         let Some(&step) = self.ddim.timesteps.get(i) else { return };
-        let x = Tensor::cat(vec![self.zs.clone(), self.ze.clone(), self.zs.clone(), self.ze.clone()], 0);
-        let v = s.denoiser.forward(x, &[step; 4], &self.cond, &mut self.ctrl);
-        let mut b = v.chunk(4, 0).into_iter();
-        let (su, eu, sc, ec) = (b.next().unwrap(), b.next().unwrap(), b.next().unwrap(), b.next().unwrap());
+        let n = self.ctrl.generations();
+        let half = [self.zs.clone(), self.ze.clone(), self.ze.clone()];
+        let x = Tensor::cat(half.iter().take(n).chain(half.iter().take(n)).cloned().collect(), 0);
+        let v = s.denoiser.forward(x, &vec![step; 2 * n], &self.cond, &mut self.ctrl);
+        let b = v.chunk(2 * n, 0);
+        let (su, eu, sc, ec) = (b[0].clone(), b[1].clone(), b[n].clone(), b[n + 1].clone());
         self.zs = self.ddim.step(guide(sc, su, self.guidance), step, self.zs.clone());
         self.ze = self.ddim.step(guide(ec, eu, self.guidance), step, self.ze.clone());
         self.next += 1;
