@@ -295,6 +295,7 @@ fn tiny_latents() -> (salad::text::cache::FeatureCache, Vec<salad::denoiser::dat
             .collect(),
         logvar: vec![-8.0; frames * 7 * 32],
         captions: vec![captions[1 + k % 2].to_string()],
+        weight: 1.0,
     };
     (cache, vec![clip(10, 0), clip(12, 1), clip(8, 2)])
 }
@@ -438,4 +439,53 @@ fn every_surface_defaults_to_the_papers_source_share() {
             &npm[i..i + 30]
         );
     }
+}
+
+/// Inpainting keeps the chosen tokens of the source latent exactly, regenerates
+/// the others, reads a user's BVH as its source, and refuses bad keep sets
+/// with the generator still usable after.
+#[test]
+fn inpainting_keeps_the_chosen_tokens_and_refuses_bad_keep_sets() {
+    use salad::pipeline::{InpaintRequest, Keep};
+    let m = model();
+    let r = GenerateRequest { frames: 48, ..req("a person walks forward") };
+    let source = m.run(m.start_generate(&r).unwrap(), &mut none()).unwrap().remove(0);
+    let z0 = source.z.clone();
+    let inpaint = |keep: Keep, z: burn::tensor::Tensor<4>| {
+        let r = InpaintRequest { generate: GenerateRequest { prompt: "a person sits down".into(), ..r.clone() }, keep };
+        m.run(m.start_inpaint(z, &r)?, &mut none()).map(|mut l| l.remove(0).z)
+    };
+    // Frames 0-16 are tokens 0-3; legs are parts 1 and 2.
+    let out = inpaint(Keep { frames: vec![[0, 16]], parts: vec!["legs".into()] }, z0.clone()).unwrap();
+    let diff = |a: burn::tensor::Tensor<4>, b: burn::tensor::Tensor<4>| -> f32 { (a - b).abs().max().into_scalar() };
+    assert!(diff(out.clone().narrow(1, 0, 4), z0.clone().narrow(1, 0, 4)) < 1e-6, "kept frames");
+    assert!(diff(out.clone().narrow(2, 1, 2), z0.clone().narrow(2, 1, 2)) < 1e-6, "kept legs");
+    let free = out.clone().narrow(1, 4, 8).narrow(2, 3, 4);
+    assert!(diff(free, z0.clone().narrow(1, 4, 8).narrow(2, 3, 4)) > 1e-3, "the rest is regenerated");
+    // A user's motion file as the source: a BVH written by the exporter, read back.
+    let motion = m.finish(source).unwrap();
+    let dir = std::env::temp_dir().join(format!("salad-inpaint-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bvh = dir.join("walk.bvh");
+    std::fs::write(&bvh, salad::bvh::write_bvh(&salad::HUMANML3D, &motion.poses(), 20.0).unwrap()).unwrap();
+    let f = salad::data::convert::motion_file_features(&bvh).unwrap();
+    assert!(f.frames() >= 44, "{} frames read back", f.frames());
+    let z = m.encode(&salad::motion::Features { dim: 263, data: f.data[..44 * 263].to_vec() }).unwrap();
+    let r44 = InpaintRequest {
+        generate: GenerateRequest { frames: 44, ..r.clone() },
+        keep: Keep { frames: vec![[0, 20]], parts: vec![] },
+    };
+    assert!(m.inpaint(z, &r44, &mut none()).is_ok());
+    std::fs::write(dir.join("bad.bvh"), "HIERARCHY\nROOT Hips\n{\n").unwrap();
+    let e = salad::data::convert::motion_file_features(&dir.join("bad.bvh")).unwrap_err();
+    assert!(e.contains("bad.bvh"), "{e}");
+    assert!(salad::data::convert::motion_file_features(&dir.join("walk.txt")).unwrap_err().contains(".bvh or a .npy"));
+    std::fs::remove_dir_all(&dir).unwrap();
+    // Bad keep sets and a source of the wrong length are errors.
+    let err = |keep: Keep, z| inpaint(keep, z).unwrap_err().to_string();
+    assert!(err(Keep::default(), z0.clone()).contains("nothing is kept"));
+    assert!(err(Keep { frames: vec![[0, 400]], parts: vec![] }, z0.clone()).contains("0-400"));
+    assert!(err(Keep { frames: vec![], parts: vec!["tail".into()] }, z0.clone()).contains("tail"));
+    assert!(err(Keep { frames: vec![[0, 8]], parts: vec![] }, z0.clone().narrow(1, 0, 6)).contains("source latent"));
+    assert!(m.generate(&req("a person walks"), &mut none()).is_ok());
 }

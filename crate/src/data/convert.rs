@@ -31,6 +31,41 @@ pub fn convert_clip(clip: &SourceClip) -> Result<Vec<Pose>, String> {
     Ok(resample(&joints, fps, FPS))
 }
 
+/// HumanML3D features (RAW, 263 channels) of a motion file a user brings: a BVH
+/// of any rig the dataset builder reads (retargeted, resampled to 20 fps,
+/// canonicalised), or a `.npy` of features as `salad generate` writes them.
+pub fn motion_file_features(path: &std::path::Path) -> Result<crate::motion::Features, String> {
+    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_lowercase);
+    match ext.as_deref() {
+        Some("npy") => {
+            let a = super::npy::read(path)?;
+            match a.shape[..] {
+                [_, 263] => Ok(crate::motion::Features { dim: 263, data: a.data }),
+                _ => Err(format!("{}: features must be frames × 263, got {:?}", path.display(), a.shape)),
+            }
+        }
+        Some("bvh") => {
+            let clip = SourceClip {
+                take: path.display().to_string(),
+                path: path.to_path_buf(),
+                asf: None,
+                fps: None,
+                label: super::sources::ClipLabel::Cmu { description: String::new(), sentences: vec![] },
+                trim_end: 0.0,
+            };
+            let joints = convert_clip(&clip)?;
+            let (features, _) = crate::motion::features::process_file(
+                &crate::HUMANML3D,
+                &joints,
+                crate::motion::features::FEET_THRESHOLD,
+            )
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+            Ok(features)
+        }
+        _ => Err(format!("{}: a source motion must be a .bvh or a .npy of HumanML3D features", path.display())),
+    }
+}
+
 /// A joint moving this far (metres) in one source frame is not motion capture.
 const JUMP: f64 = 0.1;
 

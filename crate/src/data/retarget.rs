@@ -272,7 +272,40 @@ pub const CC_BASE: Rig = Rig {
     ],
 };
 
-pub const RIGS: [&Rig; 6] = [&BANDAI, &CMU_MB, &CMU_ASF, &CMU_ASF_NAMED, &VICON_AMC, &CC_BASE];
+/// This project's own BVH export (`salad generate --out x.bvh`): the 22
+/// HumanML3D joints by name, centimetres, so an exported motion can be
+/// brought back as an edit's source.
+pub const HUMANML3D_EXPORT: Rig = Rig {
+    name: "humanml3d-export",
+    metres_per_unit: 1.0 / crate::bvh::BVH_UNITS_PER_METRE,
+    trim_start: 0.0,
+    joints: [
+        &[("pelvis", 1.0)],
+        &[("left_hip", 1.0)],
+        &[("right_hip", 1.0)],
+        &[("spine1", 1.0)],
+        &[("left_knee", 1.0)],
+        &[("right_knee", 1.0)],
+        &[("spine2", 1.0)],
+        &[("left_ankle", 1.0)],
+        &[("right_ankle", 1.0)],
+        &[("spine3", 1.0)],
+        &[("left_foot", 1.0)],
+        &[("right_foot", 1.0)],
+        &[("neck", 1.0)],
+        &[("left_collar", 1.0)],
+        &[("right_collar", 1.0)],
+        &[("head", 1.0)],
+        &[("left_shoulder", 1.0)],
+        &[("right_shoulder", 1.0)],
+        &[("left_elbow", 1.0)],
+        &[("right_elbow", 1.0)],
+        &[("left_wrist", 1.0)],
+        &[("right_wrist", 1.0)],
+    ],
+};
+
+pub const RIGS: [&Rig; 7] = [&BANDAI, &CMU_MB, &CMU_ASF, &CMU_ASF_NAMED, &VICON_AMC, &CC_BASE, &HUMANML3D_EXPORT];
 
 /// The rig a BVH file uses, recognised by its joint names.
 pub fn detect_rig(m: &BvhMotion) -> Result<&'static Rig, String> {

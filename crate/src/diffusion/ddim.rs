@@ -24,7 +24,7 @@ impl Ddim {
     }
 
     /// The timestep the sampler lands on after `t`, or None past the last one.
-    fn prev(&self, t: usize) -> Option<usize> {
+    pub fn prev(&self, t: usize) -> Option<usize> {
         let ratio = self.schedule.num_steps() / self.timesteps.len();
         t.checked_sub(ratio)
     }

@@ -3,6 +3,7 @@
 //! evaluator ([`encoders`], trained by [`train`]) behind the text-to-motion
 //! [`metrics`]. Reconstruction MPJPE lives with the VAE ([`crate::vae::eval`]).
 
+pub mod edits;
 pub mod encoders;
 pub mod families;
 #[cfg(not(target_arch = "wasm32"))]

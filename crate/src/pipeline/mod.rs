@@ -3,10 +3,12 @@
 
 pub mod bundle;
 mod edit;
+pub mod inpaint;
 pub mod request;
 mod sample;
 
 pub use edit::{word_tokens, EditJob};
+pub use inpaint::{InpaintJob, InpaintRequest, Keep};
 pub use request::{
     AttentionMap, Edit, EditRequest, GenerateRequest, Limits, Motion, DEFAULT_GUIDANCE, DEFAULT_SOURCE_FRACTION,
 };

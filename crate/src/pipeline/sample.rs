@@ -75,7 +75,7 @@ pub struct GenerateJob {
     cond: Conditioning,
     guidance: f64,
     /// [B, T_max, 7, C]
-    z: Tensor<4>,
+    pub(crate) z: Tensor<4>,
     heat: HeatMap,
     tokens: Vec<Tokens>,
     /// Latent frames of each row.

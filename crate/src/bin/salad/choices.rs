@@ -78,6 +78,8 @@ pub enum EditKind {
     Refine,
     Reweight,
     Mirror,
+    /// Keep frames and/or body parts of a source and regenerate the rest.
+    Inpaint,
 }
 
 /// Which limbs attention mirroring swaps.

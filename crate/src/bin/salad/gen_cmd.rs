@@ -233,6 +233,96 @@ pub struct EditArgs {
     /// Where to write the source motion as well (same formats as --out).
     #[arg(long)]
     pub source_out: Option<PathBuf>,
+    /// Inpainting: frames of the source to keep, START-END[,START-END...] (20 fps).
+    #[arg(long)]
+    pub keep_frames: Option<String>,
+    /// Inpainting: body parts of the source to keep over all frames, e.g. legs,root
+    /// (root, left_leg, right_leg, spine, left_arm, right_arm, head, legs, arms, lower, upper).
+    #[arg(long, value_delimiter = ',')]
+    pub keep_parts: Vec<String>,
+    /// Inpainting: the source motion, a .bvh (any rig build-dataset reads) or a
+    /// .npy of features; without it the source is generated from --prompt.
+    #[arg(long = "source")]
+    pub source_file: Option<PathBuf>,
+}
+
+/// Inpainting: the source from a file or generated from --prompt, regenerated
+/// under --target (or --prompt) outside the kept frames and parts.
+fn inpaint(a: &EditArgs, salad: &Salad) -> Result<(), String> {
+    use salad::evaluation::edits::{jerk_near, kept_frames_mm, kept_parts_mm};
+    use salad::pipeline::inpaint::{parse_frame_ranges, parse_part, InpaintRequest, Keep};
+    let e = |e: salad::pipeline::SaladError| e.to_string();
+    let mut req = a.source.request()?;
+    let (source_z, source) = match &a.source_file {
+        Some(path) => {
+            let f = salad::data::convert::motion_file_features(path)?;
+            let frames = f.frames() / 4 * 4;
+            let limits = &salad.limits;
+            if frames < limits.min_frames || frames > limits.max_frames {
+                return Err(format!(
+                    "{}: {frames} frames at 20 fps; inpainting takes {} to {} ({:.1} to {:.1} s)",
+                    path.display(),
+                    limits.min_frames,
+                    limits.max_frames,
+                    limits.min_frames as f64 / 20.0,
+                    limits.max_frames as f64 / 20.0
+                ));
+            }
+            req.frames = frames;
+            let z = salad.encode(&f).map_err(e)?;
+            let m = salad.finish(salad::pipeline::Latents {
+                z: z.clone(),
+                heat: burn::tensor::Tensor::zeros([frames / 4 * 7, 1], &salad.device()),
+                tokens: salad.text.tokenizer().unconditional(),
+            });
+            (z, m.map_err(e)?)
+        }
+        None => {
+            let l = salad.run(salad.start_generate(&req).map_err(e)?, &mut |_: usize, _: usize| true).map_err(e)?;
+            let l = l.into_iter().next().ok_or("no source motion")?;
+            let z = l.z.clone();
+            (z, salad.finish(l).map_err(e)?)
+        }
+    };
+    let keep = Keep {
+        frames: a.keep_frames.as_deref().map(parse_frame_ranges).transpose().map_err(e)?.unwrap_or_default(),
+        parts: a.keep_parts.clone(),
+    };
+    let r = InpaintRequest {
+        generate: GenerateRequest { prompt: a.target.clone().unwrap_or(req.prompt.clone()), ..req },
+        keep: keep.clone(),
+    };
+    let b = bar(r.generate.steps);
+    let out = salad
+        .inpaint(source_z, &r, &mut |i: usize, _: usize| {
+            b.set_position(i as u64);
+            true
+        })
+        .map_err(e)?;
+    b.finish_and_clear();
+    write_motion(&a.source.out, &out)?;
+    if let Some(p) = &a.source_out {
+        write_motion(p, &source)?;
+    }
+    let (sp, op) = (source.poses(), out.poses());
+    if let Some(mm) = kept_frames_mm(&sp, &op, &keep.frames) {
+        println!("kept frames: {mm:.1} mm from the source (pelvis-aligned)");
+    }
+    let parts: Vec<usize> =
+        keep.parts.iter().map(|p| parse_part(p)).collect::<Result<Vec<_>, _>>().map_err(e)?.concat();
+    let feats = |m: &Motion| salad::motion::Features { dim: 263, data: m.features.clone() };
+    if let Some(mm) = kept_parts_mm((&feats(&source), &sp), (&feats(&out), &op), &parts) {
+        println!("kept parts: {mm:.1} mm from the source (joints in the root's frame, the root's path)");
+    }
+    for &[s, t] in &keep.frames {
+        for seam in [s, t].into_iter().filter(|&f| f > 0 && f < out.frames) {
+            let near = jerk_near(&op, seam, 2, out.fps).unwrap_or(f64::NAN);
+            let all = jerk_near(&op, out.frames / 2, out.frames, out.fps).unwrap_or(f64::NAN);
+            println!("seam at frame {seam}: jerk {near:.0} m/s^3 (whole motion {all:.0})");
+        }
+    }
+    println!("wrote {}", a.source.out.display());
+    Ok(())
 }
 
 pub fn edit(a: EditArgs) -> Result<(), String> {
@@ -243,6 +333,7 @@ pub fn edit(a: EditArgs) -> Result<(), String> {
         EditKind::Refine => Edit::Refine { target: need(&a.target, "target")? },
         EditKind::Reweight => Edit::Reweight { word: need(&a.word, "word")?, scale: a.scale },
         EditKind::Mirror => Edit::Mirror { mode: a.mirror.as_str().to_string() },
+        EditKind::Inpaint => return inpaint(&a, &load(&a.source)?),
     };
     let req = EditRequest { source: a.source.request()?, edit, self_attn_fraction: a.self_attn_fraction };
     let salad = load(&a.source)?;

@@ -1,0 +1,216 @@
+//! Inpainting in the latent: tokens of a source motion are kept and the rest
+//! is regenerated under a prompt. SALAD's latent has a token per 4 frames and
+//! body part, so "keep frames 0-40" (in-betweening, continuing, replacing a
+//! middle part) and "keep the legs" are both sets of tokens. After every DDIM
+//! step the kept tokens are replaced by the source latent noised to the step
+//! the sampler lands on, as diffusers' inpainting pipelines do with
+//! `add_noise`; the network sees the whole sequence at every step, so what it
+//! regenerates joins what is kept. The last step lands on the clean source.
+
+use super::request::{GenerateRequest, Motion};
+use super::sample::{initial_noise, GenerateJob, Job, Latents};
+use super::{Progress, Salad, SaladError};
+use crate::diffusion::Ddim;
+use crate::motion::Features;
+use burn::tensor::{Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+/// The seven body parts of the latent, in token order.
+pub const PART_NAMES: [&str; 7] = ["root", "left_leg", "right_leg", "spine", "left_arm", "right_arm", "head"];
+
+/// Body parts by name, or a group: `legs`, `arms`, `lower` (root and legs),
+/// `upper` (spine, arms and head).
+pub fn parse_part(name: &str) -> Result<Vec<usize>, SaladError> {
+    let n = name.trim().to_lowercase().replace([' ', '-'], "_");
+    Ok(match n.as_str() {
+        "legs" => vec![1, 2],
+        "arms" => vec![4, 5],
+        "lower" => vec![0, 1, 2],
+        "upper" => vec![3, 4, 5, 6],
+        _ => vec![PART_NAMES.iter().position(|&p| p == n).ok_or_else(|| {
+            SaladError::Argument(format!(
+                "unknown body part {name:?}; parts are {}, or legs, arms, lower, upper",
+                PART_NAMES.join(", ")
+            ))
+        })?],
+    })
+}
+
+/// Frame ranges as `START-END[,START-END...]` (half-open, 20 fps frames).
+pub fn parse_frame_ranges(s: &str) -> Result<Vec<[usize; 2]>, SaladError> {
+    s.split(',')
+        .filter(|r| !r.trim().is_empty())
+        .map(|r| {
+            let bad = || SaladError::Argument(format!("frame range {r:?} is not START-END (frames at 20 fps)"));
+            let (a, b) = r.trim().split_once('-').ok_or_else(bad)?;
+            Ok([a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?])
+        })
+        .collect()
+}
+
+/// What of the source to keep: whole frames, and body parts over all frames.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Keep {
+    /// Half-open frame ranges `[start, end)` at 20 fps.
+    #[serde(default)]
+    pub frames: Vec<[usize; 2]>,
+    /// Body parts ([`parse_part`] names).
+    #[serde(default)]
+    pub parts: Vec<String>,
+}
+
+impl Keep {
+    /// Kept tokens `[T · 7]` (1 kept, 0 regenerated) for a motion of `frames`
+    /// frames; a range covers every token it touches. Errors name the range or
+    /// part that is wrong, an empty keep set, and a keep set with nothing left
+    /// to regenerate.
+    pub fn mask(&self, frames: usize) -> Result<Vec<f32>, SaladError> {
+        let t = frames / 4;
+        let mut m = vec![0f32; t * 7];
+        for &[a, b] in &self.frames {
+            if a >= b || b > frames {
+                return Err(SaladError::Argument(format!(
+                    "kept frames {a}-{b} are not a range within the motion's {frames} frames"
+                )));
+            }
+            for tok in a / 4..b.div_ceil(4).min(t) {
+                m[tok * 7..(tok + 1) * 7].fill(1.0);
+            }
+        }
+        for name in &self.parts {
+            for p in parse_part(name)? {
+                (0..t).for_each(|tok| m[tok * 7 + p] = 1.0);
+            }
+        }
+        if m.iter().all(|&v| v == 0.0) {
+            return Err(SaladError::Argument("nothing is kept: give frames or body parts to keep".into()));
+        }
+        if m.iter().all(|&v| v == 1.0) {
+            return Err(SaladError::Argument("everything is kept: nothing is left to regenerate".into()));
+        }
+        Ok(m)
+    }
+}
+
+/// Regenerate what `keep` does not hold of a source latent under `generate`'s
+/// prompt; its `frames` must be the source's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InpaintRequest {
+    #[serde(flatten)]
+    pub generate: GenerateRequest,
+    pub keep: Keep,
+}
+
+/// A generation whose kept tokens follow the noised source after each step.
+pub struct InpaintJob {
+    inner: GenerateJob,
+    /// Source latent [1, T, 7, C], its noise, and the kept-token mask [1, T, 7, 1].
+    source: Tensor<4>,
+    noise: Tensor<4>,
+    mask: Tensor<4>,
+}
+
+impl InpaintJob {
+    /// Kept tokens from the source noised to timestep `t` (clean past the last step).
+    fn hold(&mut self, ddim: &Ddim, t: Option<usize>) {
+        let known = match t {
+            Some(t) => ddim.schedule.add_noise(self.source.clone(), self.noise.clone(), &[t]),
+            None => self.source.clone(),
+        };
+        let z = self.inner.z.clone();
+        self.inner.z = known * self.mask.clone() + z * (self.mask.clone().neg() + 1.0);
+    }
+}
+
+impl Job for InpaintJob {
+    fn step(&mut self, s: &Salad) {
+        let (ddim, i) = self.inner.schedule();
+        let Some(&t) = ddim.timesteps.get(i) else { return };
+        let ddim = ddim.clone();
+        self.inner.step(s);
+        self.hold(&ddim, ddim.prev(t));
+    }
+
+    fn schedule(&self) -> (&Ddim, usize) {
+        self.inner.schedule()
+    }
+
+    fn latents(self) -> Vec<Latents> {
+        self.inner.latents()
+    }
+}
+
+impl Salad {
+    /// The VAE's posterior mean `[1, N/4, 7, C]` of a motion's RAW features
+    /// (cropped to a multiple of 4 frames): what an inpainting keeps of it.
+    pub fn encode(&self, features: &Features) -> Result<Tensor<4>, SaladError> {
+        if features.frames() < 4 {
+            return Err(SaladError::Argument(format!(
+                "a motion of {} frames is too short to encode",
+                features.frames()
+            )));
+        }
+        Ok(crate::vae::encode_features(&self.vae, features, &self.normalizer)?)
+    }
+
+    /// A checked inpainting as a job.
+    pub fn start_inpaint(&self, source: Tensor<4>, r: &InpaintRequest) -> Result<InpaintJob, SaladError> {
+        let g = &r.generate;
+        self.check(g)?;
+        let [b, t, parts, c] = source.dims();
+        if b != 1 || parts != 7 || c != self.vae.config.latent_dim || t * 4 != g.frames {
+            return Err(SaladError::Argument(format!(
+                "the source latent is {b}×{t}×{parts}×{c}; a {}-frame request needs 1×{}×7×{}",
+                g.frames,
+                g.frames / 4,
+                self.vae.config.latent_dim
+            )));
+        }
+        let device = self.device();
+        let mask = Tensor::<4>::from_data(TensorData::new(r.keep.mask(g.frames)?, [1, t, 7, 1]), &device);
+        let mut job =
+            InpaintJob { inner: self.start_generate(g)?, source, noise: initial_noise(g.seed, t, c, &device), mask };
+        let (ddim, _) = job.inner.schedule();
+        let (ddim, first) = (ddim.clone(), ddim.timesteps[0]);
+        job.hold(&ddim, Some(first));
+        Ok(job)
+    }
+
+    /// Inpaint a source latent (from [`Salad::encode`] or a generation's [`Latents`]).
+    pub fn inpaint(
+        &self,
+        source: Tensor<4>,
+        r: &InpaintRequest,
+        progress: &mut dyn Progress,
+    ) -> Result<Motion, SaladError> {
+        let job = self.start_inpaint(source, r)?;
+        let l = self.run(job, progress)?.into_iter().next().expect("one motion");
+        self.finish(l)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keep_sets_become_token_masks() {
+        let k = Keep { frames: vec![[0, 9]], parts: vec![] };
+        let m = k.mask(16).unwrap();
+        assert!(m[..21].iter().all(|&v| v == 1.0) && m[21..].iter().all(|&v| v == 0.0), "frames 0-9 touch tokens 0-2");
+        let k = Keep { frames: vec![], parts: vec!["legs".into(), "root".into()] };
+        let m = k.mask(8).unwrap();
+        assert_eq!(&m[..7], &[1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(m[..7], m[7..]);
+        let err = |k: Keep, frames: usize| k.mask(frames).unwrap_err().to_string();
+        assert!(err(Keep::default(), 16).contains("nothing is kept"));
+        assert!(err(Keep { frames: vec![[0, 16]], parts: vec![] }, 16).contains("nothing is left"));
+        assert!(err(Keep { frames: vec![[8, 40]], parts: vec![] }, 16).contains("8-40"));
+        assert!(err(Keep { frames: vec![[5, 5]], parts: vec![] }, 16).contains("5-5"));
+        assert!(err(Keep { frames: vec![], parts: vec!["tail".into()] }, 16).contains("\"tail\""));
+        assert_eq!(parse_frame_ranges("0-40, 150-196").unwrap(), vec![[0, 40], [150, 196]]);
+        assert!(parse_frame_ranges("0:40").unwrap_err().to_string().contains("0:40"));
+        assert!(parse_frame_ranges("-4-8").is_err());
+        assert_eq!(parse_part("Left arm").unwrap(), vec![4]);
+    }
+}
