@@ -489,3 +489,48 @@ fn inpainting_keeps_the_chosen_tokens_and_refuses_bad_keep_sets() {
     assert!(err(Keep { frames: vec![[0, 8]], parts: vec![] }, z0.clone().narrow(1, 0, 6)).contains("source latent"));
     assert!(m.generate(&req("a person walks"), &mut none()).is_ok());
 }
+
+/// A timeline longer than one window comes out whole and the same twice,
+/// with progress over every window; bad timelines are errors.
+#[test]
+fn timelines_make_long_motions() {
+    use salad::pipeline::{Segment, TimelineRequest};
+    let m = model();
+    let seg = |p: &str, start: f64, end: f64| Segment { prompt: p.into(), start, end };
+    let r = TimelineRequest {
+        segments: vec![
+            seg("a person walks forward", 0.0, 6.0),
+            seg("a person turns left", 6.0, 9.0),
+            seg("a person sits down", 9.0, 14.0),
+        ],
+        steps: 3,
+        guidance: 5.5,
+        seed: 4,
+    };
+    let mut seen = Vec::new();
+    let a = m.generate_timeline(&r, &mut |done: usize, total: usize| {
+        seen.push((done, total));
+        true
+    });
+    let a = a.unwrap();
+    assert_eq!(a.frames, 280, "14 s at 20 fps");
+    assert_eq!(a.joints.len(), 280 * 66);
+    assert!(a.joints.iter().all(|v| v.is_finite()));
+    assert_eq!(seen.len(), 9, "3 windows of 3 steps");
+    assert_eq!(*seen.last().unwrap(), (9, 9));
+    let b = m.generate_timeline(&r, &mut none()).unwrap();
+    assert_eq!(a.joints, b.joints, "same seed, same motion");
+    let mut calls = 0;
+    let cancelled = m.generate_timeline(&r, &mut |_: usize, _: usize| {
+        calls += 1;
+        calls < 5
+    });
+    assert_eq!(cancelled.unwrap_err(), SaladError::Cancelled);
+    let bad = |segments: Vec<Segment>| {
+        m.generate_timeline(&TimelineRequest { segments, ..r.clone() }, &mut none()).unwrap_err().to_string()
+    };
+    assert!(bad(vec![seg("a person walks", 0.0, 600.0)]).contains("at most 120"), "a 10-minute request");
+    assert!(bad(vec![seg("", 0.0, 6.0)]).contains("empty"));
+    assert!(bad(vec![]).contains("at least one segment"));
+    assert!(m.generate(&req("a person walks"), &mut none()).is_ok());
+}

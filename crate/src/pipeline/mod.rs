@@ -6,6 +6,7 @@ mod edit;
 pub mod inpaint;
 pub mod request;
 mod sample;
+pub mod timeline;
 
 pub use edit::{word_tokens, EditJob};
 pub use inpaint::{InpaintJob, InpaintRequest, Keep};
@@ -13,6 +14,7 @@ pub use request::{
     AttentionMap, Edit, EditRequest, GenerateRequest, Limits, Motion, DEFAULT_GUIDANCE, DEFAULT_SOURCE_FRACTION,
 };
 pub use sample::{initial_noise, GenerateJob, Job, Latents, Progress};
+pub use timeline::{Segment, TimelineRequest};
 
 use crate::denoiser::Denoiser;
 use crate::diffusion::NoiseSchedule;

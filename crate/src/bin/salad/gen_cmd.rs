@@ -122,7 +122,7 @@ pub struct SamplingArgs {
 pub struct GenArgs {
     /// What the motion should show, e.g. "a person waves with the right hand".
     #[arg(long)]
-    pub prompt: String,
+    pub prompt: Option<String>,
     /// Length in seconds (rounded down to a multiple of 4 frames at 20 fps).
     #[arg(long, conflicts_with = "frames")]
     pub seconds: Option<f64>,
@@ -153,7 +153,8 @@ impl GenArgs {
             (None, None) => 120,
         };
         let SamplingArgs { steps, guidance, seed } = self.sampling;
-        Ok(GenerateRequest { prompt: self.prompt.clone(), frames, steps, guidance, seed })
+        let prompt = self.prompt.clone().ok_or("--prompt is needed: what the motion should show")?;
+        Ok(GenerateRequest { prompt, frames, steps, guidance, seed })
     }
 }
 
@@ -190,7 +191,57 @@ fn load(a: &GenArgs) -> Result<Salad, String> {
     Ok(s)
 }
 
-pub fn generate(a: GenArgs) -> Result<(), String> {
+#[derive(Args)]
+pub struct GenerateArgs {
+    #[command(flatten)]
+    pub gen: GenArgs,
+    /// A long motion from a timeline of prompts instead of --prompt: a JSON file
+    /// `[{"prompt": "walk forward", "start": 0, "end": 6}, ...]` (seconds, back to back, up to 120 s).
+    #[arg(long, conflicts_with_all = ["prompt", "seconds", "frames"])]
+    pub timeline: Option<PathBuf>,
+}
+
+/// A timeline file: its segments, with the command line's sampling.
+fn timeline(path: &Path, sampling: &SamplingArgs) -> Result<salad::pipeline::TimelineRequest, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let segments: Vec<salad::pipeline::Segment> = serde_json::from_str(&text).map_err(|e| {
+        format!("{}: {e} (expected [{{\"prompt\": \"...\", \"start\": 0, \"end\": 6}}, ...])", path.display())
+    })?;
+    let SamplingArgs { steps, guidance, seed } = *sampling;
+    Ok(salad::pipeline::TimelineRequest { segments, steps, guidance, seed })
+}
+
+pub fn generate(g: GenerateArgs) -> Result<(), String> {
+    let a = g.gen;
+    if let Some(path) = &g.timeline {
+        let r = timeline(path, &a.sampling)?;
+        let salad = load(&a)?;
+        let windows = r.windows(&salad.limits).map_err(|e| e.to_string())?;
+        let b = bar(windows.len() * r.steps);
+        let m = salad
+            .generate_timeline(&r, &mut |i: usize, _: usize| {
+                b.set_position(i as u64);
+                true
+            })
+            .map_err(|e| e.to_string())?;
+        b.finish_and_clear();
+        write_motion(&a.out, &m)?;
+        let joints = m.poses();
+        for seg in r.segments.iter().skip(1) {
+            let f = (seg.start * 20.0).round() as usize;
+            let near = salad::evaluation::edits::jerk_near(&joints, f, 2, m.fps).unwrap_or(f64::NAN);
+            println!("transition to {:?} at {:.1} s: jerk {near:.0} m/s^3", seg.prompt, seg.start);
+        }
+        let all = salad::evaluation::edits::jerk_near(&joints, m.frames / 2, m.frames, m.fps).unwrap_or(f64::NAN);
+        println!(
+            "wrote {} ({} frames, {:.1} s, {} windows; jerk over the whole motion {all:.0} m/s^3)",
+            a.out.display(),
+            m.frames,
+            m.frames as f64 / m.fps,
+            windows.len()
+        );
+        return Ok(());
+    }
     let req = a.request()?;
     let salad = load(&a)?;
     let b = bar(req.steps);

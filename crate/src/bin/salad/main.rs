@@ -69,7 +69,7 @@ enum Command {
     /// Pack trained VAE and denoiser weights (half precision) with the text encoder into a model bundle.
     Bundle(gen_cmd::BundleArgs),
     /// Generate a motion from a text prompt.
-    Generate(gen_cmd::GenArgs),
+    Generate(gen_cmd::GenerateArgs),
     /// Generate a motion and an edit of it (word swap, refinement, re-weighting, mirroring).
     Edit(gen_cmd::EditArgs),
     /// The paraphrase test set: per action family, how often real clips and motions

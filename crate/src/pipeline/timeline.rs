@@ -1,0 +1,199 @@
+//! Motions longer than one window, from a timeline of prompts: the denoiser
+//! sees at most `Limits::max_frames` (9.8 s), so a long motion is made of
+//! windows, each continuing the last. A window keeps the previous one's last
+//! two seconds of latent tokens and inpaints the rest under its segment's
+//! prompt ([`super::inpaint`]); the kept tokens come out exactly as they went
+//! in, so the windows' latents join into one sequence, which the VAE decodes
+//! at once (its decoder is convolutional in time), so no seam is blended.
+
+use super::inpaint::{InpaintRequest, Keep};
+use super::request::{GenerateRequest, Limits, Motion};
+use super::sample::Latents;
+use super::{Progress, Salad, SaladError};
+use burn::tensor::Tensor;
+use serde::{Deserialize, Serialize};
+
+/// Latent tokens a window keeps from the one before (4 frames each: 2 s).
+pub const OVERLAP_TOKENS: usize = 10;
+/// The longest timeline, in seconds.
+pub const MAX_SECONDS: f64 = 120.0;
+
+/// One prompt over `[start, end)` seconds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Segment {
+    pub prompt: String,
+    pub start: f64,
+    pub end: f64,
+}
+
+/// Segments back to back from 0 s, with the sampling of every window.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TimelineRequest {
+    pub segments: Vec<Segment>,
+    #[serde(default = "default_steps")]
+    pub steps: usize,
+    #[serde(default = "default_guidance")]
+    pub guidance: f64,
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn default_steps() -> usize {
+    50
+}
+
+fn default_guidance() -> f64 {
+    super::DEFAULT_GUIDANCE
+}
+
+/// One window: its prompt, latent tokens, and how many of them are new.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Window {
+    pub prompt: String,
+    pub tokens: usize,
+    pub new: usize,
+}
+
+impl TimelineRequest {
+    /// The windows, checked: segments from 0 s, back to back, each at least
+    /// 0.4 s (the first at least the shortest generation), at most
+    /// [`MAX_SECONDS`] in all.
+    pub fn windows(&self, limits: &Limits) -> Result<Vec<Window>, SaladError> {
+        let bad = |m: String| Err(SaladError::Argument(m));
+        if self.segments.is_empty() {
+            return bad("a timeline needs at least one segment".into());
+        }
+        let (min_t, max_t) = (limits.min_frames / 4, limits.max_frames / 4);
+        let mut at = 0.0;
+        let mut windows: Vec<Window> = Vec::new();
+        for (i, seg) in self.segments.iter().enumerate() {
+            if !(seg.start.is_finite() && seg.end.is_finite()) || (seg.start - at).abs() > 0.05 || seg.end <= seg.start
+            {
+                return bad(format!(
+                    "segment {} ({:?}, {}-{} s) must start where the one before ends ({at} s) and end after it starts",
+                    i + 1,
+                    seg.prompt,
+                    seg.start,
+                    seg.end
+                ));
+            }
+            if seg.end > MAX_SECONDS {
+                return bad(format!("a timeline is at most {MAX_SECONDS} s long, this one reaches {} s", seg.end));
+            }
+            at = seg.end;
+            // Tokens are 0.2 s; a segment takes the tokens between its rounded ends.
+            let mut left = (seg.end * 5.0).round() as usize - (seg.start * 5.0).round() as usize;
+            if left < 2 || (i == 0 && left < min_t) {
+                let need = if i == 0 { min_t as f64 * 0.2 } else { 0.4 };
+                return bad(format!(
+                    "segment {} ({:?}) is {:.1} s; it needs at least {need:.1} s",
+                    i + 1,
+                    seg.prompt,
+                    seg.end - seg.start
+                ));
+            }
+            while left > 0 {
+                let w = match windows.is_empty() {
+                    true => Window { prompt: seg.prompt.clone(), tokens: left.min(max_t), new: left.min(max_t) },
+                    false => {
+                        let new = left.min(max_t - OVERLAP_TOKENS);
+                        Window { prompt: seg.prompt.clone(), tokens: OVERLAP_TOKENS + new, new }
+                    }
+                };
+                left -= w.new;
+                windows.push(w);
+            }
+        }
+        Ok(windows)
+    }
+}
+
+impl Salad {
+    /// A long motion from a timeline: window after window, each continuing
+    /// the last. `progress` sees the steps of all windows together.
+    pub fn generate_timeline(&self, r: &TimelineRequest, progress: &mut dyn Progress) -> Result<Motion, SaladError> {
+        let windows = self.windows_checked(r)?;
+        let total = windows.len() * r.steps;
+        let mut pieces: Vec<Tensor<4>> = Vec::new();
+        let mut last: Option<Tensor<4>> = None;
+        for (k, w) in windows.iter().enumerate() {
+            let g = GenerateRequest {
+                prompt: w.prompt.clone(),
+                frames: 4 * w.tokens,
+                steps: r.steps,
+                guidance: r.guidance,
+                seed: r.seed.wrapping_add(k as u64),
+            };
+            let mut inner = |done: usize, _: usize| progress.step(k * r.steps + done, total);
+            let z = match &last {
+                None => self.run(self.start_generate(&g)?, &mut inner)?.remove(0).z,
+                Some(prev) => {
+                    let [_, t, parts, c] = prev.dims();
+                    let tail = prev.clone().narrow(1, t - OVERLAP_TOKENS, OVERLAP_TOKENS);
+                    let source = Tensor::cat(vec![tail, Tensor::zeros([1, w.new, parts, c], &prev.device())], 1);
+                    let keep = Keep { frames: vec![[0, 4 * OVERLAP_TOKENS]], parts: vec![] };
+                    let job = self.start_inpaint(source, &InpaintRequest { generate: g, keep })?;
+                    self.run(job, &mut inner)?.remove(0).z
+                }
+            };
+            pieces.push(if last.is_none() { z.clone() } else { z.clone().narrow(1, OVERLAP_TOKENS, w.new) });
+            last = Some(z);
+        }
+        let z = Tensor::cat(pieces, 1);
+        let rows = z.dims()[1] * 7;
+        let tokens = self.text.tokenizer().unconditional();
+        self.finish(Latents { z, heat: Tensor::zeros([rows, tokens.len()], &self.device()), tokens })
+    }
+
+    /// The windows of a timeline whose sampling settings are valid.
+    fn windows_checked(&self, r: &TimelineRequest) -> Result<Vec<Window>, SaladError> {
+        let windows = r.windows(&self.limits)?;
+        self.check(&GenerateRequest {
+            prompt: String::new(),
+            frames: self.limits.min_frames,
+            steps: r.steps,
+            guidance: r.guidance,
+            seed: r.seed,
+        })?;
+        for w in &windows {
+            self.text.tokenizer().encode(&w.prompt)?;
+        }
+        Ok(windows)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn timeline(segments: &[(&str, f64, f64)]) -> TimelineRequest {
+        TimelineRequest {
+            segments: segments.iter().map(|&(p, start, end)| Segment { prompt: p.into(), start, end }).collect(),
+            steps: 10,
+            guidance: 5.5,
+            seed: 0,
+        }
+    }
+
+    #[test]
+    fn timelines_split_into_overlapping_windows() {
+        let l = Limits::default();
+        let w = timeline(&[("walk forward", 0.0, 6.0), ("turn left", 6.0, 9.0), ("sit down", 9.0, 14.0)])
+            .windows(&l)
+            .unwrap();
+        let shape: Vec<(usize, usize)> = w.iter().map(|w| (w.tokens, w.new)).collect();
+        assert_eq!(shape, vec![(30, 30), (25, 15), (35, 25)]);
+        assert_eq!(w.iter().map(|w| w.new).sum::<usize>(), 70, "14 s is 70 tokens");
+        // 30 s of one prompt: 49 tokens, then windows of 39 new.
+        let w = timeline(&[("walk", 0.0, 30.0)]).windows(&l).unwrap();
+        assert_eq!(w.iter().map(|w| w.new).collect::<Vec<_>>(), vec![49, 39, 39, 23]);
+        assert!(w.iter().all(|w| w.tokens <= 49));
+        let err = |s: &[(&str, f64, f64)]| timeline(s).windows(&l).unwrap_err().to_string();
+        assert!(err(&[]).contains("at least one segment"));
+        assert!(err(&[("walk", 0.0, 600.0)]).contains("at most 120"));
+        assert!(err(&[("walk", 0.0, 6.0), ("run", 7.0, 9.0)]).contains("segment 2"));
+        assert!(err(&[("walk", 0.0, 1.0)]).contains("at least 2.0 s"));
+        assert!(err(&[("walk", 0.0, 4.0), ("stop", 4.0, 4.2)]).contains("at least 0.4 s"));
+        assert!(err(&[("walk", 0.0, f64::NAN)]).contains("segment 1"));
+    }
+}
