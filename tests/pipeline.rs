@@ -534,3 +534,25 @@ fn timelines_make_long_motions() {
     assert!(bad(vec![]).contains("at least one segment"));
     assert!(m.generate(&req("a person walks"), &mut none()).is_ok());
 }
+
+/// The geometric mirror reflects the joints, swaps the parts' attention, and
+/// is its own inverse; a motion without features is an error.
+#[test]
+fn reflecting_mirrors_the_joints_exactly() {
+    let m = model();
+    let a = m.generate(&req("a person waves the right hand"), &mut none()).unwrap();
+    let r = m.reflect(&a).unwrap();
+    let mirror = salad::HUMANML3D.mirror;
+    let (pa, pr) = (a.poses(), r.poses());
+    for (fa, fr) in pa.iter().zip(&pr) {
+        for (j, p) in fr.iter().enumerate() {
+            let q = fa[mirror[j]];
+            assert!((p[0] + q[0]).abs() < 1e-4 && (p[1] - q[1]).abs() < 1e-4 && (p[2] - q[2]).abs() < 1e-4);
+        }
+    }
+    let per_part = a.attention.frames * a.attention.words.len();
+    assert_eq!(r.attention.data[4 * per_part..5 * per_part], a.attention.data[5 * per_part..6 * per_part]);
+    assert_eq!(m.reflect(&r).unwrap().features, a.features);
+    let empty = salad::pipeline::Motion { features: vec![], ..a.clone() };
+    assert!(m.reflect(&empty).is_err());
+}

@@ -137,7 +137,7 @@ pub fn mirror(skel: &Skeleton, joints: &[Pose]) -> Vec<Pose> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::skeleton::HUMANML3D;
 

@@ -6,6 +6,7 @@ pub mod foot_lock;
 pub mod foot_plant;
 pub mod joint_split;
 pub mod kinematics;
+pub mod mirror;
 pub mod normalize;
 pub mod quat;
 

@@ -7,6 +7,7 @@ use super::{initial_noise, Job, Latents, Progress, Salad, SaladError};
 use crate::denoiser::Conditioning;
 use crate::diffusion::Ddim;
 use crate::editing::{align_tokens, CrossEdit, EditController, MirrorMode};
+use crate::motion::Features;
 use crate::text::Tokens;
 use burn::tensor::Tensor;
 
@@ -110,6 +111,30 @@ impl Salad {
         let cond = self.conditioning(prompts, vec![t; 2 * n])?;
         let noise = initial_noise(g.seed, t, self.vae.config.latent_dim, &self.device());
         Ok(EditJob { ddim, cond, guidance: g.guidance, zs: noise.clone(), ze: noise, ctrl, src, tgt, next: 0 })
+    }
+
+    /// The exact left-right mirror of a motion (x reflected, left and right
+    /// swapped; [`crate::motion::mirror`]), its attention maps with the parts
+    /// swapped too: the geometric counterpart of attention mirroring.
+    pub fn reflect(&self, m: &Motion) -> Result<Motion, SaladError> {
+        let dim = self.normalizer.dim();
+        if m.features.is_empty() || !m.features.len().is_multiple_of(dim) {
+            return Err(SaladError::Argument(format!(
+                "a motion of {} feature values is not frames x {dim}",
+                m.features.len()
+            )));
+        }
+        let f = crate::motion::mirror::mirror_features(&crate::HUMANML3D, &Features { dim, data: m.features.clone() });
+        let joints = crate::motion::recover_from_ric(&f, 22).iter().flatten().flatten().map(|&v| v as f32).collect();
+        let mut attention = m.attention.clone();
+        let per_part = attention.frames * attention.words.len();
+        if attention.data.len() == 7 * per_part {
+            for (p, q) in crate::skeleton::topology::BODY_PART_MIRROR.iter().enumerate() {
+                attention.data[p * per_part..(p + 1) * per_part]
+                    .copy_from_slice(&m.attention.data[q * per_part..(q + 1) * per_part]);
+            }
+        }
+        Ok(Motion { fps: m.fps, frames: f.frames(), joints, features: f.data, attention })
     }
 
     /// The source motion and its edit, from the same noise.

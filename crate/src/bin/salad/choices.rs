@@ -80,6 +80,8 @@ pub enum EditKind {
     Mirror,
     /// Keep frames and/or body parts of a source and regenerate the rest.
     Inpaint,
+    /// The exact geometric left-right mirror of the source (no attention edit).
+    Reflect,
 }
 
 /// Which limbs attention mirroring swaps.

@@ -297,6 +297,28 @@ pub struct EditArgs {
     pub source_file: Option<PathBuf>,
 }
 
+/// The geometric mirror of a source generated from --prompt (or read with --source).
+fn reflect(a: &EditArgs, salad: &Salad) -> Result<(), String> {
+    let e = |e: salad::pipeline::SaladError| e.to_string();
+    let source = match &a.source_file {
+        Some(path) => {
+            let f = salad::data::convert::motion_file_features(path)?;
+            let joints =
+                salad::motion::recover_from_ric(&f, 22).iter().flatten().flatten().map(|&v| v as f32).collect();
+            let attention = salad::pipeline::AttentionMap { words: vec![], parts: vec![], frames: 0, data: vec![] };
+            Motion { fps: 20.0, frames: f.frames(), joints, features: f.data, attention }
+        }
+        None => salad.generate(&a.source.request()?, &mut |_: usize, _: usize| true).map_err(e)?,
+    };
+    let out = salad.reflect(&source).map_err(e)?;
+    write_motion(&a.source.out, &out)?;
+    if let Some(p) = &a.source_out {
+        write_motion(p, &source)?;
+    }
+    println!("wrote {}", a.source.out.display());
+    Ok(())
+}
+
 /// Inpainting: the source from a file or generated from --prompt, regenerated
 /// under --target (or --prompt) outside the kept frames and parts.
 fn inpaint(a: &EditArgs, salad: &Salad) -> Result<(), String> {
@@ -385,6 +407,7 @@ pub fn edit(a: EditArgs) -> Result<(), String> {
         EditKind::Reweight => Edit::Reweight { word: need(&a.word, "word")?, scale: a.scale },
         EditKind::Mirror => Edit::Mirror { mode: a.mirror.as_str().to_string() },
         EditKind::Inpaint => return inpaint(&a, &load(&a.source)?),
+        EditKind::Reflect => return reflect(&a, &load(&a.source)?),
     };
     let req = EditRequest { source: a.source.request()?, edit, self_attn_fraction: a.self_attn_fraction };
     let salad = load(&a.source)?;
