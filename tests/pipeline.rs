@@ -456,7 +456,7 @@ fn inpainting_keeps_the_chosen_tokens_and_refuses_bad_keep_sets() {
         m.run(m.start_inpaint(z, &r)?, &mut none()).map(|mut l| l.remove(0).z)
     };
     // Frames 0-16 are tokens 0-3; legs are parts 1 and 2.
-    let out = inpaint(Keep { frames: vec![[0, 16]], parts: vec!["legs".into()] }, z0.clone()).unwrap();
+    let out = inpaint(Keep { frames: vec![[0, 16]], parts: vec!["legs".into()], blend: 0 }, z0.clone()).unwrap();
     let diff = |a: burn::tensor::Tensor<4>, b: burn::tensor::Tensor<4>| -> f32 { (a - b).abs().max().into_scalar() };
     assert!(diff(out.clone().narrow(1, 0, 4), z0.clone().narrow(1, 0, 4)) < 1e-6, "kept frames");
     assert!(diff(out.clone().narrow(2, 1, 2), z0.clone().narrow(2, 1, 2)) < 1e-6, "kept legs");
@@ -473,7 +473,7 @@ fn inpainting_keeps_the_chosen_tokens_and_refuses_bad_keep_sets() {
     let z = m.encode(&salad::motion::Features { dim: 263, data: f.data[..44 * 263].to_vec() }).unwrap();
     let r44 = InpaintRequest {
         generate: GenerateRequest { frames: 44, ..r.clone() },
-        keep: Keep { frames: vec![[0, 20]], parts: vec![] },
+        keep: Keep { frames: vec![[0, 20]], ..Keep::default() },
     };
     assert!(m.inpaint(z, &r44, &mut none()).is_ok());
     std::fs::write(dir.join("bad.bvh"), "HIERARCHY\nROOT Hips\n{\n").unwrap();
@@ -484,9 +484,9 @@ fn inpainting_keeps_the_chosen_tokens_and_refuses_bad_keep_sets() {
     // Bad keep sets and a source of the wrong length are errors.
     let err = |keep: Keep, z| inpaint(keep, z).unwrap_err().to_string();
     assert!(err(Keep::default(), z0.clone()).contains("nothing is kept"));
-    assert!(err(Keep { frames: vec![[0, 400]], parts: vec![] }, z0.clone()).contains("0-400"));
-    assert!(err(Keep { frames: vec![], parts: vec!["tail".into()] }, z0.clone()).contains("tail"));
-    assert!(err(Keep { frames: vec![[0, 8]], parts: vec![] }, z0.clone().narrow(1, 0, 6)).contains("source latent"));
+    assert!(err(Keep { frames: vec![[0, 400]], ..Keep::default() }, z0.clone()).contains("0-400"));
+    assert!(err(Keep { parts: vec!["tail".into()], ..Keep::default() }, z0.clone()).contains("tail"));
+    assert!(err(Keep { frames: vec![[0, 8]], ..Keep::default() }, z0.clone().narrow(1, 0, 6)).contains("source latent"));
     assert!(m.generate(&req("a person walks"), &mut none()).is_ok());
 }
 

@@ -15,17 +15,25 @@ fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
-/// Mean joint distance (mm) over the frames of `ranges`, each pose aligned by
-/// its pelvis; None when no frame of the ranges is in both motions.
-pub fn kept_frames_mm(source: &[Pose], out: &[Pose], ranges: &[[usize; 2]]) -> Option<f64> {
-    let n = source.len().min(out.len());
+/// A joint of frame `t` in the root's facing frame (HumanML3D's `ric`
+/// features, channels `4 + 3(j − 1)`); joint 0 is the root itself.
+fn ric(f: &Features, t: usize, j: usize) -> [f64; 3] {
+    let r = f.row(t);
+    let k = 4 + 3 * (j - 1);
+    [r[k] as f64, r[k + 1] as f64, r[k + 2] as f64]
+}
+
+/// Mean joint distance (mm) over the frames of `ranges`, joints in the root's
+/// facing frame: the poses kept. (Where a kept range follows a regenerated
+/// one, its place and heading in the world follow what was regenerated: the
+/// features carry the root's velocities.) None when no frame is in both.
+pub fn kept_frames_mm(source: &Features, out: &Features, ranges: &[[usize; 2]]) -> Option<f64> {
+    let n = source.frames().min(out.frames());
     let (mut sum, mut count) = (0.0, 0usize);
     for &[a, b] in ranges {
         for t in a..b.min(n) {
-            let (ps, po) = (&source[t], &out[t]);
-            for (s, o) in ps.iter().zip(po) {
-                let rel = |p: [f64; 3], r: [f64; 3]| [p[0] - r[0], p[1] - r[1], p[2] - r[2]];
-                sum += dist(rel(*s, ps[0]), rel(*o, po[0]));
+            for j in 1..22 {
+                sum += dist(ric(source, t, j), ric(out, t, j));
                 count += 1;
             }
         }
@@ -45,13 +53,7 @@ pub fn kept_parts_mm(source: (&Features, &[Pose]), out: (&Features, &[Pose]), pa
                 sum += if j == 0 {
                     dist(source.1[t][0], out.1[t][0])
                 } else {
-                    // ric: channels 4 + 3(j − 1) .. + 3.
-                    let at = |f: &Features| {
-                        let r = f.row(t);
-                        let k = 4 + 3 * (j - 1);
-                        [r[k] as f64, r[k + 1] as f64, r[k + 2] as f64]
-                    };
-                    dist(at(source.0), at(out.0))
+                    dist(ric(source.0, t, j), ric(out.0, t, j))
                 };
                 count += 1;
             }
@@ -106,9 +108,14 @@ mod tests {
         let a: Vec<Pose> = (0..10).map(|t| pose(t as f64 * 0.1)).collect();
         let mut b = a.clone();
         b[7][5][1] += 0.022; // one joint of one frame, 22 mm
-        assert_eq!(kept_frames_mm(&a, &b, &[[0, 5]]), Some(0.0));
-        assert!((kept_frames_mm(&a, &b, &[[7, 8]]).unwrap() - 1.0).abs() < 1e-9, "22 mm over 22 joints");
-        assert_eq!(kept_frames_mm(&a, &b, &[[20, 30]]), None);
+        let f = Features { dim: 263, data: (0..10 * 263).map(|i| (i % 7) as f32 * 0.1).collect() };
+        let mut g = f.clone();
+        g.row_mut(7)[4 + 3 * 4 + 1] += 0.021; // joint 5, 21 mm
+        assert_eq!(kept_frames_mm(&f, &g, &[[0, 5]]), Some(0.0));
+        assert!((kept_frames_mm(&f, &g, &[[7, 8]]).unwrap() - 1.0).abs() < 1e-4, "21 mm over 21 joints");
+        assert_eq!(kept_frames_mm(&f, &g, &[[20, 30]]), None);
+        assert!((kept_parts_mm((&f, &a), (&g, &a), &[2]).unwrap() - 21.0 / 40.0).abs() < 1e-4, "right leg, 10 frames");
+        assert_eq!(kept_parts_mm((&f, &a), (&g, &a), &[4]), Some(0.0));
         // Steady motion has no jerk; a bump has it near the bump only.
         assert!(jerk_near(&a, 5, 2, 20.0).unwrap() < 1e-6);
         assert!(jerk_near(&b, 7, 1, 20.0).unwrap() > 1.0);

@@ -57,6 +57,10 @@ pub struct Keep {
     /// Body parts ([`parse_part`] names).
     #[serde(default)]
     pub parts: Vec<String>,
+    /// Kept tokens this close (in tokens) to a regenerated frame are blended,
+    /// the source's share rising linearly away from the seam.
+    #[serde(default)]
+    pub blend: usize,
 }
 
 impl Keep {
@@ -66,23 +70,28 @@ impl Keep {
     /// to regenerate.
     pub fn mask(&self, frames: usize) -> Result<Vec<f32>, SaladError> {
         let t = frames / 4;
-        let mut m = vec![0f32; t * 7];
+        let mut kept = vec![false; t];
         for &[a, b] in &self.frames {
             if a >= b || b > frames {
                 return Err(SaladError::Argument(format!(
                     "kept frames {a}-{b} are not a range within the motion's {frames} frames"
                 )));
             }
-            for tok in a / 4..b.div_ceil(4).min(t) {
-                m[tok * 7..(tok + 1) * 7].fill(1.0);
-            }
+            kept[a / 4..b.div_ceil(4).min(t)].fill(true);
+        }
+        let mut m = vec![0f32; t * 7];
+        for tok in (0..t).filter(|&k| kept[k]) {
+            // Distance to the nearest regenerated token.
+            let d = (0..t).filter(|&k| !kept[k]).map(|k| k.abs_diff(tok)).min().unwrap_or(usize::MAX);
+            let share = if d > self.blend { 1.0 } else { d as f32 / (self.blend + 1) as f32 };
+            m[tok * 7..(tok + 1) * 7].fill(share);
         }
         for name in &self.parts {
             for p in parse_part(name)? {
                 (0..t).for_each(|tok| m[tok * 7 + p] = 1.0);
             }
         }
-        if m.iter().all(|&v| v == 0.0) {
+        if !kept.contains(&true) && self.parts.is_empty() {
             return Err(SaladError::Argument("nothing is kept: give frames or body parts to keep".into()));
         }
         if m.iter().all(|&v| v == 1.0) {
@@ -195,19 +204,21 @@ mod tests {
 
     #[test]
     fn keep_sets_become_token_masks() {
-        let k = Keep { frames: vec![[0, 9]], parts: vec![] };
+        let k = Keep { frames: vec![[0, 9]], parts: vec![], blend: 0 };
         let m = k.mask(16).unwrap();
         assert!(m[..21].iter().all(|&v| v == 1.0) && m[21..].iter().all(|&v| v == 0.0), "frames 0-9 touch tokens 0-2");
-        let k = Keep { frames: vec![], parts: vec!["legs".into(), "root".into()] };
+        let ramp = Keep { blend: 2, ..k.clone() }.mask(16).unwrap();
+        assert_eq!([ramp[0], ramp[7], ramp[14], ramp[21]], [1.0, 2.0 / 3.0, 1.0 / 3.0, 0.0], "a ramp into the seam");
+        let k = Keep { frames: vec![], parts: vec!["legs".into(), "root".into()], blend: 2 };
         let m = k.mask(8).unwrap();
         assert_eq!(&m[..7], &[1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0]);
         assert_eq!(m[..7], m[7..]);
         let err = |k: Keep, frames: usize| k.mask(frames).unwrap_err().to_string();
         assert!(err(Keep::default(), 16).contains("nothing is kept"));
-        assert!(err(Keep { frames: vec![[0, 16]], parts: vec![] }, 16).contains("nothing is left"));
-        assert!(err(Keep { frames: vec![[8, 40]], parts: vec![] }, 16).contains("8-40"));
-        assert!(err(Keep { frames: vec![[5, 5]], parts: vec![] }, 16).contains("5-5"));
-        assert!(err(Keep { frames: vec![], parts: vec!["tail".into()] }, 16).contains("\"tail\""));
+        assert!(err(Keep { frames: vec![[0, 16]], parts: vec![], blend: 0 }, 16).contains("nothing is left"));
+        assert!(err(Keep { frames: vec![[8, 40]], ..Keep::default() }, 16).contains("8-40"));
+        assert!(err(Keep { frames: vec![[5, 5]], ..Keep::default() }, 16).contains("5-5"));
+        assert!(err(Keep { parts: vec!["tail".into()], ..Keep::default() }, 16).contains("\"tail\""));
         assert_eq!(parse_frame_ranges("0-40, 150-196").unwrap(), vec![[0, 40], [150, 196]]);
         assert!(parse_frame_ranges("0:40").unwrap_err().to_string().contains("0:40"));
         assert!(parse_frame_ranges("-4-8").is_err());

@@ -131,7 +131,8 @@ impl Salad {
                     let [_, t, parts, c] = prev.dims();
                     let tail = prev.clone().narrow(1, t - OVERLAP_TOKENS, OVERLAP_TOKENS);
                     let source = Tensor::cat(vec![tail, Tensor::zeros([1, w.new, parts, c], &prev.device())], 1);
-                    let keep = Keep { frames: vec![[0, 4 * OVERLAP_TOKENS]], parts: vec![] };
+                    // No blend: the overlap must come out exactly as kept to join the windows.
+                    let keep = Keep { frames: vec![[0, 4 * OVERLAP_TOKENS]], parts: vec![], blend: 0 };
                     let job = self.start_inpaint(source, &InpaintRequest { generate: g, keep })?;
                     self.run(job, &mut inner)?.remove(0).z
                 }

@@ -295,6 +295,9 @@ pub struct EditArgs {
     /// .npy of features; without it the source is generated from --prompt.
     #[arg(long = "source")]
     pub source_file: Option<PathBuf>,
+    /// Inpainting: kept tokens (4 frames each) this close to a regenerated frame are blended into it.
+    #[arg(long, default_value_t = 0)]
+    pub blend_tokens: usize,
 }
 
 /// The geometric mirror of a source generated from --prompt (or read with --source).
@@ -360,6 +363,7 @@ fn inpaint(a: &EditArgs, salad: &Salad) -> Result<(), String> {
     let keep = Keep {
         frames: a.keep_frames.as_deref().map(parse_frame_ranges).transpose().map_err(e)?.unwrap_or_default(),
         parts: a.keep_parts.clone(),
+        blend: a.blend_tokens,
     };
     let r = InpaintRequest {
         generate: GenerateRequest { prompt: a.target.clone().unwrap_or(req.prompt.clone()), ..req },
@@ -378,12 +382,12 @@ fn inpaint(a: &EditArgs, salad: &Salad) -> Result<(), String> {
         write_motion(p, &source)?;
     }
     let (sp, op) = (source.poses(), out.poses());
-    if let Some(mm) = kept_frames_mm(&sp, &op, &keep.frames) {
-        println!("kept frames: {mm:.1} mm from the source (pelvis-aligned)");
+    let feats = |m: &Motion| salad::motion::Features { dim: 263, data: m.features.clone() };
+    if let Some(mm) = kept_frames_mm(&feats(&source), &feats(&out), &keep.frames) {
+        println!("kept frames: {mm:.1} mm from the source (joints in the root's frame)");
     }
     let parts: Vec<usize> =
         keep.parts.iter().map(|p| parse_part(p)).collect::<Result<Vec<_>, _>>().map_err(e)?.concat();
-    let feats = |m: &Motion| salad::motion::Features { dim: 263, data: m.features.clone() };
     if let Some(mm) = kept_parts_mm((&feats(&source), &sp), (&feats(&out), &op), &parts) {
         println!("kept parts: {mm:.1} mm from the source (joints in the root's frame, the root's path)");
     }
