@@ -157,6 +157,19 @@ impl EditController {
     }
 }
 
+/// A generation's self-attention maps as its mirror's: temporal maps
+/// `[7, H, T, T]` (one per part) taken from the counterpart part, skeletal
+/// maps `[T, H, 7, 7]` with parts permuted in rows and columns.
+pub fn mirror_self(w: Tensor<4>, kind: AttnKind, mode: MirrorMode) -> Tensor<4> {
+    let perm: Vec<i64> = mode.permutation().iter().map(|&p| p as i64).collect();
+    let idx = Tensor::<1, Int>::from_data(TensorData::new(perm, [7]), &w.device());
+    match kind {
+        AttnKind::Temporal => w.select(0, idx),
+        AttnKind::Skeletal => w.select(2, idx.clone()).select(3, idx),
+        AttnKind::Cross => w,
+    }
+}
+
 /// Swap the rows (latent tokens t·7 + j) of counterpart body parts in a cross map [N, H, T·7, L].
 pub fn mirror_rows(w: Tensor<4>, mode: MirrorMode) -> Tensor<4> {
     let rows = w.dims()[2];
@@ -191,7 +204,12 @@ impl AttentionController for EditController {
         match site.kind {
             AttnKind::Temporal | AttnKind::Skeletal => {
                 if self.fraction() < self.self_attn_fraction {
-                    b[e] = b[s].clone();
+                    // Mirroring injects the source's structure mirrored too: the
+                    // source's own pins the source's arm in place (docs/editing.md).
+                    b[e] = match &self.cross {
+                        CrossEdit::Mirror { mode } => mirror_self(b[s].clone(), site.kind, *mode),
+                        _ => b[s].clone(),
+                    };
                 }
             }
             AttnKind::Cross => {
@@ -275,6 +293,25 @@ mod tests {
         }
         assert_eq!(MirrorMode::Lower.permutation(), [0, 2, 1, 3, 4, 5, 6]);
         assert_eq!(MirrorMode::All.permutation(), [0, 2, 1, 3, 5, 4, 6]);
+    }
+
+    #[test]
+    fn mirrored_self_attention_takes_the_counterpart_parts() {
+        let d = Device::default();
+        let temporal = Tensor::<4>::random([7, 2, 4, 4], Distribution::Uniform(0.0, 1.0), &d);
+        let skeletal = Tensor::<4>::random([3, 2, 7, 7], Distribution::Uniform(0.0, 1.0), &d);
+        let e = |a: Tensor<4>, b: Tensor<4>| -> f32 { (a - b).abs().max().into_scalar() };
+        let t = mirror_self(temporal.clone(), AttnKind::Temporal, MirrorMode::Upper);
+        assert_eq!(e(t.clone().narrow(0, 4, 1), temporal.clone().narrow(0, 5, 1)), 0.0, "left arm takes the right's");
+        assert_eq!(e(t.narrow(0, 1, 1), temporal.clone().narrow(0, 1, 1)), 0.0, "legs stay");
+        let m = mirror_self(skeletal.clone(), AttnKind::Skeletal, MirrorMode::All);
+        // Entry (left arm → left leg) is the source's (right arm → right leg).
+        let at = |w: &Tensor<4>, i: usize, j: usize| -> f32 {
+            w.clone().narrow(2, i, 1).narrow(3, j, 1).sum().into_scalar()
+        };
+        assert_eq!(at(&m, 4, 1), at(&skeletal, 5, 2));
+        let back = mirror_self(m, AttnKind::Skeletal, MirrorMode::All);
+        assert_eq!(e(back, skeletal), 0.0, "twice is the identity");
     }
 
     #[test]
