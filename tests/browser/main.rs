@@ -115,6 +115,16 @@ async fn parity(g: &Generator, tol: f32) {
     let ds = max_diff(&floats(&get(&r, "source"), "joints"), &floats(&get(&fx, "edit_source"), "joints"));
     let de = max_diff(&floats(&get(&r, "edited"), "joints"), &floats(&get(&fx, "edit_edited"), "joints"));
     assert!(ds < tol && de < tol, "edit differs from native: source {ds}, edited {de}");
+    // Inpainting the native motion, a timeline, and the mirror.
+    let ir = get(&fx, "inpaint_request");
+    let _ = Reflect::set(&ir, &JsValue::from_str("source"), &want);
+    let inp = run(g.inpaint(ir, JsValue::UNDEFINED)).await.expect("inpaint");
+    let di = max_diff(&floats(&inp, "joints"), &floats(&get(&fx, "inpaint"), "joints"));
+    let long = run(g.timeline(get(&fx, "timeline_request"), JsValue::UNDEFINED)).await.expect("timeline");
+    let dt = max_diff(&floats(&long, "joints"), &floats(&get(&fx, "timeline"), "joints"));
+    let mirrored = g.reflect(&want).expect("reflect");
+    let dm = max_diff(&floats(&mirrored, "joints"), &floats(&get(&fx, "reflect"), "joints"));
+    assert!(di < tol && dt < tol && dm < 1e-5, "inpaint {di}, timeline {dt}, reflect {dm} differ from native");
 }
 
 #[wasm_bindgen_test]
@@ -259,6 +269,46 @@ async fn bad_arguments_are_errors_and_the_generator_survives() {
     let m =
         run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), JsValue::UNDEFINED)).await.unwrap();
     assert_eq!(get(&m, "frames").as_f64(), Some(40.0));
+}
+
+#[wasm_bindgen_test]
+async fn bad_inpaint_and_timeline_requests_are_errors() {
+    let g = generator("cpu").await.unwrap();
+    let m =
+        run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), JsValue::UNDEFINED)).await.unwrap();
+    let with_source = |body: &str| {
+        let r = js(body);
+        let _ = Reflect::set(&r, &JsValue::from_str("source"), &m);
+        r
+    };
+    let cases = [
+        (with_source(r#"{"prompt":"a person sits","keep":{}}"#), "nothing is kept"),
+        (with_source(r#"{"prompt":"a person sits","keep":{"frames":[[0,400]]}}"#), "0-400"),
+        (with_source(r#"{"prompt":"a person sits","keep":{"parts":["tail"]}}"#), "tail"),
+        (with_source(r#"{"prompt":"a person sits","keep":{"parts":["legs"]},"sed":1}"#), "unknown field `sed`"),
+        (js(r#"{"prompt":"a person sits","keep":{"parts":["legs"]}}"#), "source"),
+    ];
+    for (r, want) in cases {
+        let e = run(g.inpaint(r, JsValue::UNDEFINED)).await.unwrap_err();
+        assert!(message(&e).contains(want), "{want}: {}", message(&e));
+    }
+    let long = [
+        (js(r#"{"segments":[{"prompt":"a person walks","start":0,"end":600}]}"#), "at most 120"),
+        (js(r#"{"segments":[]}"#), "at least one segment"),
+        (
+            js(r#"{"segments":[{"prompt":"a person walks","start":0,"end":4},{"prompt":"run","start":5,"end":8}]}"#),
+            "segment 2",
+        ),
+    ];
+    for (r, want) in long {
+        let e = run(g.timeline(r, JsValue::UNDEFINED)).await.unwrap_err();
+        assert!(message(&e).contains(want), "{want}: {}", message(&e));
+    }
+    assert!(g.reflect(&js(r#"{"fps":20,"frames":1,"joints":[]}"#)).is_err());
+    // Still usable.
+    assert!(run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), JsValue::UNDEFINED))
+        .await
+        .is_ok());
 }
 
 #[wasm_bindgen_test]

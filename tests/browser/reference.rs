@@ -8,7 +8,7 @@
 
 #![cfg(not(target_arch = "wasm32"))]
 
-use salad::pipeline::{Edit, EditRequest, GenerateRequest, Salad};
+use salad::pipeline::{Edit, EditRequest, GenerateRequest, InpaintRequest, Keep, Salad, Segment, TimelineRequest};
 use std::path::Path;
 
 #[test]
@@ -36,6 +36,25 @@ fn write_browser_reference() {
     s.foot_lock = false;
     let raw = s.generate(&req, &mut |_: usize, _: usize| true).expect("generate without the foot lock");
     s.foot_lock = true;
+    // Inpainting the generated motion as a user's source (its features encoded), a
+    // two-window timeline, and the exact mirror.
+    let z = s.encode(&salad::motion::Features { dim: 263, data: m.features.clone() }).expect("encode");
+    let ir = InpaintRequest {
+        generate: GenerateRequest { prompt: "a person sits down".into(), ..req.clone() },
+        keep: Keep { frames: vec![[0, 12]], parts: vec!["legs".into()], blend: 0 },
+    };
+    let inpainted = s.inpaint(z, &ir, &mut |_: usize, _: usize| true).expect("inpaint");
+    let tr = TimelineRequest {
+        segments: vec![
+            Segment { prompt: "a person walks forward".into(), start: 0.0, end: 9.0 },
+            Segment { prompt: "a person sits down".into(), start: 9.0, end: 12.0 },
+        ],
+        steps: 3,
+        guidance: 5.5,
+        seed: 2,
+    };
+    let long = s.generate_timeline(&tr, &mut |_: usize, _: usize| true).expect("timeline");
+    let reflected = s.reflect(&m).expect("reflect");
     // The served (f16) text encoder's full hidden states for the numpy fixture's sentences.
     let fx: serde_json::Value =
         serde_json::from_slice(&std::fs::read(root.join("tests/fixtures/text/minilm_reference.json")).unwrap())
@@ -62,11 +81,17 @@ fn write_browser_reference() {
         "generate_no_foot_lock": raw,
         "edit_source": src,
         "edit_edited": ed,
+        "inpaint_request": { "prompt": ir.generate.prompt, "steps": req.steps, "guidance": req.guidance, "seed": req.seed, "keep": ir.keep },
+        "inpaint": inpainted,
+        "timeline_request": tr,
+        "timeline": long,
+        "reflect": reflected,
         "text": text,
     });
     let od = root.join("target/browser-fixture");
     std::fs::create_dir_all(&od).unwrap();
     std::fs::write(od.join("reference.json"), serde_json::to_vec(&out).unwrap()).unwrap();
     assert_eq!(m.frames, 40);
+    assert_eq!(long.frames, 240);
     assert_eq!(m.joints.len(), 40 * 66);
 }

@@ -181,8 +181,12 @@ impl Job for EditJob {
         self.next += 1;
     }
 
-    fn schedule(&self) -> (&Ddim, usize) {
-        (&self.ddim, self.next)
+    fn done(&self) -> usize {
+        self.next
+    }
+
+    fn total(&self) -> usize {
+        self.ddim.timesteps.len()
     }
 
     fn latents(self) -> Vec<Latents> {

@@ -140,8 +140,12 @@ impl Job for InpaintJob {
         self.hold(&ddim, ddim.prev(t));
     }
 
-    fn schedule(&self) -> (&Ddim, usize) {
-        self.inner.schedule()
+    fn done(&self) -> usize {
+        self.inner.done()
+    }
+
+    fn total(&self) -> usize {
+        self.inner.total()
     }
 
     fn latents(self) -> Vec<Latents> {

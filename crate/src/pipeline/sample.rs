@@ -44,14 +44,9 @@ pub struct Latents {
 pub trait Job {
     /// Run the next DDIM step (no-op once all are done).
     fn step(&mut self, salad: &Salad);
-    /// The job's DDIM schedule and how many of its steps are done.
-    fn schedule(&self) -> (&Ddim, usize);
-    fn done(&self) -> usize {
-        self.schedule().1
-    }
-    fn total(&self) -> usize {
-        self.schedule().0.timesteps.len()
-    }
+    /// Steps done, and in all.
+    fn done(&self) -> usize;
+    fn total(&self) -> usize;
     /// The outputs, one per generated motion.
     fn latents(self) -> Vec<Latents>;
 }
@@ -148,6 +143,13 @@ impl Salad {
     }
 }
 
+impl GenerateJob {
+    /// The DDIM schedule and how many of its steps are done.
+    pub fn schedule(&self) -> (&Ddim, usize) {
+        (&self.ddim, self.next)
+    }
+}
+
 impl Job for GenerateJob {
     fn step(&mut self, s: &Salad) {
         let Some(&step) = self.ddim.timesteps.get(self.next) else { return };
@@ -159,8 +161,12 @@ impl Job for GenerateJob {
         self.next += 1;
     }
 
-    fn schedule(&self) -> (&Ddim, usize) {
-        (&self.ddim, self.next)
+    fn done(&self) -> usize {
+        self.next
+    }
+
+    fn total(&self) -> usize {
+        self.ddim.timesteps.len()
     }
 
     fn latents(self) -> Vec<Latents> {

@@ -6,10 +6,11 @@
 //! in, so the windows' latents join into one sequence, which the VAE decodes
 //! at once (its decoder is convolutional in time), so no seam is blended.
 
-use super::inpaint::{InpaintRequest, Keep};
+use super::inpaint::{InpaintJob, InpaintRequest, Keep};
 use super::request::{GenerateRequest, Limits, Motion};
-use super::sample::Latents;
+use super::sample::{GenerateJob, Job, Latents};
 use super::{Progress, Salad, SaladError};
+use crate::text::Tokens;
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
 
@@ -108,42 +109,140 @@ impl TimelineRequest {
     }
 }
 
+/// The job of a window: the first generates, the others inpaint.
+enum WindowJob {
+    First(GenerateJob),
+    Next(InpaintJob),
+}
+
+/// A whole timeline as one job: window after window, each started from the
+/// latent the one before left; progress counts the steps of all windows.
+pub struct TimelineJob {
+    windows: Vec<Window>,
+    steps: usize,
+    guidance: f64,
+    seed: u64,
+    /// The running window (index, job), and the latents of those finished.
+    current: Option<(usize, WindowJob)>,
+    pieces: Vec<Tensor<4>>,
+    last: Option<Tensor<4>>,
+    done: usize,
+    /// Set if a window could not start (the windows are checked up front, so not expected).
+    pub failed: Option<SaladError>,
+    tokens: Tokens,
+}
+
+impl TimelineJob {
+    fn start_window(&self, s: &Salad, k: usize) -> Result<WindowJob, SaladError> {
+        let w = &self.windows[k];
+        let g = GenerateRequest {
+            prompt: w.prompt.clone(),
+            frames: 4 * w.tokens,
+            steps: self.steps,
+            guidance: self.guidance,
+            seed: self.seed.wrapping_add(k as u64),
+        };
+        Ok(match &self.last {
+            None => WindowJob::First(s.start_generate(&g)?),
+            Some(prev) => {
+                let [_, t, parts, c] = prev.dims();
+                let tail = prev.clone().narrow(1, t - OVERLAP_TOKENS, OVERLAP_TOKENS);
+                let source = Tensor::cat(vec![tail, Tensor::zeros([1, w.new, parts, c], &prev.device())], 1);
+                // No blend: the overlap must come out exactly as kept to join the windows.
+                let keep = Keep { frames: vec![[0, 4 * OVERLAP_TOKENS]], parts: vec![], blend: 0 };
+                WindowJob::Next(s.start_inpaint(source, &InpaintRequest { generate: g, keep })?)
+            }
+        })
+    }
+}
+
+impl Job for TimelineJob {
+    fn step(&mut self, s: &Salad) {
+        if self.failed.is_some() || self.done >= self.total() {
+            return;
+        }
+        let (k, mut job) = match self.current.take() {
+            Some(c) => c,
+            None => {
+                let k = self.pieces.len();
+                match self.start_window(s, k) {
+                    Ok(j) => (k, j),
+                    Err(e) => return self.failed = Some(e),
+                }
+            }
+        };
+        let finished = match &mut job {
+            WindowJob::First(j) => {
+                j.step(s);
+                j.done() == j.total()
+            }
+            WindowJob::Next(j) => {
+                j.step(s);
+                j.done() == j.total()
+            }
+        };
+        self.done += 1;
+        if !finished {
+            self.current = Some((k, job));
+            return;
+        }
+        let z = match job {
+            WindowJob::First(j) => j.latents().remove(0).z,
+            WindowJob::Next(j) => j.latents().remove(0).z,
+        };
+        let new = self.windows[k].new;
+        self.pieces.push(if self.last.is_none() { z.clone() } else { z.clone().narrow(1, OVERLAP_TOKENS, new) });
+        self.last = Some(z);
+    }
+
+    fn done(&self) -> usize {
+        if self.failed.is_some() {
+            self.total()
+        } else {
+            self.done
+        }
+    }
+
+    fn total(&self) -> usize {
+        self.windows.len() * self.steps
+    }
+
+    /// The joined latents; none if a window failed.
+    fn latents(self) -> Vec<Latents> {
+        if self.failed.is_some() || self.pieces.len() < self.windows.len() {
+            return Vec::new();
+        }
+        let z = Tensor::cat(self.pieces, 1);
+        let rows = z.dims()[1] * 7;
+        let heat = Tensor::zeros([rows, self.tokens.len()], &z.device());
+        vec![Latents { z, heat, tokens: self.tokens }]
+    }
+}
+
 impl Salad {
+    /// A checked timeline as one job.
+    pub fn start_timeline(&self, r: &TimelineRequest) -> Result<TimelineJob, SaladError> {
+        let windows = self.windows_checked(r)?;
+        Ok(TimelineJob {
+            windows,
+            steps: r.steps,
+            guidance: r.guidance,
+            seed: r.seed,
+            current: None,
+            pieces: Vec::new(),
+            last: None,
+            done: 0,
+            failed: None,
+            tokens: self.text.tokenizer().unconditional(),
+        })
+    }
+
     /// A long motion from a timeline: window after window, each continuing
     /// the last. `progress` sees the steps of all windows together.
     pub fn generate_timeline(&self, r: &TimelineRequest, progress: &mut dyn Progress) -> Result<Motion, SaladError> {
-        let windows = self.windows_checked(r)?;
-        let total = windows.len() * r.steps;
-        let mut pieces: Vec<Tensor<4>> = Vec::new();
-        let mut last: Option<Tensor<4>> = None;
-        for (k, w) in windows.iter().enumerate() {
-            let g = GenerateRequest {
-                prompt: w.prompt.clone(),
-                frames: 4 * w.tokens,
-                steps: r.steps,
-                guidance: r.guidance,
-                seed: r.seed.wrapping_add(k as u64),
-            };
-            let mut inner = |done: usize, _: usize| progress.step(k * r.steps + done, total);
-            let z = match &last {
-                None => self.run(self.start_generate(&g)?, &mut inner)?.remove(0).z,
-                Some(prev) => {
-                    let [_, t, parts, c] = prev.dims();
-                    let tail = prev.clone().narrow(1, t - OVERLAP_TOKENS, OVERLAP_TOKENS);
-                    let source = Tensor::cat(vec![tail, Tensor::zeros([1, w.new, parts, c], &prev.device())], 1);
-                    // No blend: the overlap must come out exactly as kept to join the windows.
-                    let keep = Keep { frames: vec![[0, 4 * OVERLAP_TOKENS]], parts: vec![], blend: 0 };
-                    let job = self.start_inpaint(source, &InpaintRequest { generate: g, keep })?;
-                    self.run(job, &mut inner)?.remove(0).z
-                }
-            };
-            pieces.push(if last.is_none() { z.clone() } else { z.clone().narrow(1, OVERLAP_TOKENS, w.new) });
-            last = Some(z);
-        }
-        let z = Tensor::cat(pieces, 1);
-        let rows = z.dims()[1] * 7;
-        let tokens = self.text.tokenizer().unconditional();
-        self.finish(Latents { z, heat: Tensor::zeros([rows, tokens.len()], &self.device()), tokens })
+        let l = self.run(self.start_timeline(r)?, progress)?;
+        let l = l.into_iter().next().ok_or_else(|| SaladError::Argument("a timeline window could not start".into()))?;
+        self.finish(l)
     }
 
     /// The windows of a timeline whose sampling settings are valid.

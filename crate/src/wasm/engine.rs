@@ -50,6 +50,20 @@ async fn run(
     Ok(out)
 }
 
+/// A job that makes one motion, to the end.
+pub async fn run_one(
+    s: &Salad,
+    job: impl Job,
+    foot_lock: bool,
+    ticker: &mut impl Ticker,
+) -> Result<Motion, SaladError> {
+    run(s, job, foot_lock, ticker)
+        .await?
+        .into_iter()
+        .next()
+        .ok_or_else(|| SaladError::Argument("the job made no motion (a timeline window could not start)".into()))
+}
+
 /// `Salad::generate`, asynchronously, with the foot lock on or off.
 pub async fn generate(
     s: &Salad,

@@ -24,7 +24,7 @@ use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
 use wasm_bindgen_futures::JsFuture;
 
-fn salad_error(e: SaladError) -> JsValue {
+pub(super) fn salad_error(e: SaladError) -> JsValue {
     match e {
         SaladError::Cancelled => abort_error(),
         e => js_error(e.to_string()),
@@ -65,10 +65,10 @@ struct JsEdit {
     foot_lock: Option<bool>,
 }
 
-fn default_steps() -> usize {
+pub(super) fn default_steps() -> usize {
     50
 }
-fn default_guidance() -> f64 {
+pub(super) fn default_guidance() -> f64 {
     crate::pipeline::DEFAULT_GUIDANCE
 }
 fn default_self_attn() -> f64 {
@@ -76,15 +76,24 @@ fn default_self_attn() -> f64 {
 }
 
 fn parse<T: for<'de> Deserialize<'de>>(v: JsValue, what: &str) -> Result<T, JsValue> {
-    if !v.is_object() {
-        return Err(js_error(format!("{what} takes one object, e.g. {{ prompt: \"a person walks\", frames: 120 }}")));
-    }
-    // serde_wasm_bindgen lets unknown keys through: a typo ("sed") must not be ignored.
     let allowed: &[&str] = if what == "edit" {
         &["prompt", "frames", "steps", "guidance", "seed", "foot_lock", "edit", "self_attn_fraction"]
     } else {
         &["prompt", "frames", "steps", "guidance", "seed", "foot_lock"]
     };
+    parse_fields(v, what, allowed)
+}
+
+/// A request object with only the `allowed` keys, its counts checked, as `T`.
+pub(super) fn parse_fields<T: for<'de> Deserialize<'de>>(
+    v: JsValue,
+    what: &str,
+    allowed: &[&str],
+) -> Result<T, JsValue> {
+    if !v.is_object() {
+        return Err(js_error(format!("{what} takes one object, e.g. {{ prompt: \"a person walks\", frames: 120 }}")));
+    }
+    // serde_wasm_bindgen lets unknown keys through: a typo ("sed") must not be ignored.
     for k in js_sys::Object::keys(v.unchecked_ref::<js_sys::Object>()).iter().filter_map(|k| k.as_string()) {
         if !allowed.contains(&k.as_str()) {
             return Err(js_error(format!(
@@ -112,7 +121,7 @@ fn parse<T: for<'de> Deserialize<'de>>(v: JsValue, what: &str) -> Result<T, JsVa
     serde_wasm_bindgen::from_value(v).map_err(|e| js_error(format!("bad {what} request: {e}")))
 }
 
-fn prop(o: &JsValue, k: &str) -> JsValue {
+pub(super) fn prop(o: &JsValue, k: &str) -> JsValue {
     if o.is_object() {
         Reflect::get(o, &JsValue::from_str(k)).unwrap_or(JsValue::UNDEFINED)
     } else {
@@ -275,26 +284,26 @@ async fn fetch_bytes(url: &str, mut on_chunk: impl FnMut(usize)) -> Result<Vec<u
     }
 }
 
-fn describe(e: &JsValue) -> String {
+pub(super) fn describe(e: &JsValue) -> String {
     e.dyn_ref::<js_sys::Error>()
         .map(|e| String::from(e.message()))
         .or_else(|| e.as_string())
         .unwrap_or_else(|| format!("{e:?}"))
 }
 
-struct Inner {
-    salad: Salad,
+pub(super) struct Inner {
+    pub(super) salad: Salad,
     backend: String,
     reason: String,
     webgpu: bool,
     busy: Cell<bool>,
-    cancel: Rc<Cell<bool>>,
+    pub(super) cancel: Rc<Cell<bool>>,
 }
 
 /// Progress to JS after every step, then the event loop; cancel() or a false from the callback stops.
-struct JsTicker {
-    cb: Option<Function>,
-    cancel: Rc<Cell<bool>>,
+pub(super) struct JsTicker {
+    pub(super) cb: Option<Function>,
+    pub(super) cancel: Rc<Cell<bool>>,
 }
 
 impl Ticker for JsTicker {
@@ -316,14 +325,14 @@ impl Ticker for JsTicker {
 }
 
 /// Marks the generator idle when a run ends, however it ends.
-struct Busy(Rc<Inner>);
+pub(super) struct Busy(Rc<Inner>);
 impl Drop for Busy {
     fn drop(&mut self) {
         self.0.busy.set(false);
     }
 }
 
-fn start(inner: &Rc<Inner>) -> Result<Busy, JsValue> {
+pub(super) fn start(inner: &Rc<Inner>) -> Result<Busy, JsValue> {
     if inner.busy.get() {
         return Err(js_error("a generation is already running on this generator; wait for it or cancel() it"));
     }
@@ -332,7 +341,7 @@ fn start(inner: &Rc<Inner>) -> Result<Busy, JsValue> {
     Ok(Busy(inner.clone()))
 }
 
-fn progress_fn(v: JsValue) -> Result<Option<Function>, JsValue> {
+pub(super) fn progress_fn(v: JsValue) -> Result<Option<Function>, JsValue> {
     if v.is_undefined() || v.is_null() {
         return Ok(None);
     }
@@ -357,11 +366,16 @@ export interface LoadProgress { phase: "download" | "build"; file?: string; load
 export interface GeneratorOptions { backend?: "auto" | "webgpu" | "cpu"; cpu?: "ndarray" | "flex"; onProgress?: (p: LoadProgress) => void; }
 export interface Limits { min_frames: number; max_frames: number; max_steps: number; max_guidance: number; }
 export type StepCallback = (done: number, total: number) => boolean | void;
+export type BodyPart = "root" | "left_leg" | "right_leg" | "spine" | "left_arm" | "right_arm" | "head" | "legs" | "arms" | "lower" | "upper";
+export interface Keep { frames?: [number, number][]; parts?: BodyPart[]; blend?: number; }
+export interface InpaintRequest { prompt: string; source: Motion; keep: Keep; steps?: number; guidance?: number; seed?: number; foot_lock?: boolean; }
+export interface Segment { prompt: string; start: number; end: number; }
+export interface TimelineRequest { segments: Segment[]; steps?: number; guidance?: number; seed?: number; foot_lock?: boolean; }
 "#;
 
 #[wasm_bindgen]
 pub struct Generator {
-    inner: Rc<Inner>,
+    pub(super) inner: Rc<Inner>,
 }
 
 impl Generator {

@@ -1,0 +1,140 @@
+//! The edits beyond the paper in the browser: inpainting a motion (one the
+//! generator made, or any motion object with features), long motions from a
+//! timeline, and the exact mirror.
+//!
+//! ```js
+//! const walk = await g.generate({ prompt: "a person walks forward", frames: 120 });
+//! const wave = await g.inpaint({ prompt: "a person walks and waves", source: walk, keep: { parts: ["lower"] } });
+//! const long = await g.timeline({ segments: [{ prompt: "a person walks", start: 0, end: 6 },
+//!                                             { prompt: "a person sits down", start: 6, end: 10 }] });
+//! const mirrored = g.reflect(walk);
+//! ```
+
+use super::engine;
+use super::generator::{
+    default_guidance, default_steps, parse_fields, progress_fn, prop, salad_error, start, Generator, JsTicker,
+};
+use super::js_error;
+use super::motion_js::{motion_from_js, motion_to_js};
+use crate::motion::Features;
+use crate::pipeline::{GenerateRequest, InpaintRequest, Keep, Segment, TimelineRequest};
+use serde::Deserialize;
+use wasm_bindgen::prelude::*;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct JsInpaint {
+    prompt: String,
+    keep: Keep,
+    /// Read separately (a motion object of typed arrays).
+    #[allow(dead_code)]
+    source: serde::de::IgnoredAny,
+    #[serde(default = "default_steps")]
+    steps: usize,
+    #[serde(default = "default_guidance")]
+    guidance: f64,
+    #[serde(default)]
+    seed: u64,
+    foot_lock: Option<bool>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct JsTimeline {
+    segments: Vec<Segment>,
+    #[serde(default = "default_steps")]
+    steps: usize,
+    #[serde(default = "default_guidance")]
+    guidance: f64,
+    #[serde(default)]
+    seed: u64,
+    foot_lock: Option<bool>,
+}
+
+#[wasm_bindgen]
+impl Generator {
+    /// Keep frames and body parts of `source` (a motion with `features`) and
+    /// regenerate the rest under `prompt`: `{ prompt, source, keep: { frames:
+    /// [[0, 40]], parts: ["legs", "root"], blend }, steps, guidance, seed,
+    /// foot_lock }`. The motion has the source's length (cropped to a multiple of 4 frames).
+    #[wasm_bindgen(unchecked_return_type = "Promise<Motion>")]
+    pub fn inpaint(
+        &self,
+        #[wasm_bindgen(unchecked_param_type = "InpaintRequest")] request: JsValue,
+        #[wasm_bindgen(unchecked_param_type = "StepCallback | undefined")] on_progress: JsValue,
+    ) -> js_sys::Promise {
+        let inner = self.inner.clone();
+        wasm_bindgen_futures::future_to_promise(async move {
+            let source = motion_from_js(&prop(&request, "source"))
+                .map_err(|e| js_error(format!("inpaint's source: {}", super::generator::describe(&e))))?;
+            let allowed = ["prompt", "source", "keep", "steps", "guidance", "seed", "foot_lock"];
+            let r: JsInpaint = parse_fields(request, "inpaint", &allowed)?;
+            let cb = progress_fn(on_progress)?;
+            let s = &inner.salad;
+            let dim = s.normalizer.dim();
+            if source.features.len() != source.frames * dim {
+                return Err(js_error(format!(
+                    "inpaint's source needs its features ({} × {dim} values), got {}",
+                    source.frames,
+                    source.features.len()
+                )));
+            }
+            let frames = source.frames / 4 * 4;
+            let features = Features { dim, data: source.features[..frames * dim].to_vec() };
+            let busy = start(&inner)?;
+            let z = s.encode(&features).map_err(salad_error)?;
+            let req = InpaintRequest {
+                generate: GenerateRequest {
+                    prompt: r.prompt,
+                    frames,
+                    steps: r.steps,
+                    guidance: r.guidance,
+                    seed: r.seed,
+                },
+                keep: r.keep,
+            };
+            let job = s.start_inpaint(z, &req).map_err(salad_error)?;
+            let mut ticker = JsTicker { cb, cancel: inner.cancel.clone() };
+            let lock = r.foot_lock.unwrap_or(s.foot_lock);
+            let m = engine::run_one(s, job, lock, &mut ticker).await.map_err(salad_error)?;
+            drop(busy);
+            Ok(motion_to_js(&m))
+        })
+    }
+
+    /// A long motion from a timeline: `{ segments: [{ prompt, start, end }, ...]
+    /// (seconds, back to back, up to 120 s), steps, guidance, seed, foot_lock }`.
+    /// `on_progress(done, total)` counts the steps of all windows.
+    #[wasm_bindgen(unchecked_return_type = "Promise<Motion>")]
+    pub fn timeline(
+        &self,
+        #[wasm_bindgen(unchecked_param_type = "TimelineRequest")] request: JsValue,
+        #[wasm_bindgen(unchecked_param_type = "StepCallback | undefined")] on_progress: JsValue,
+    ) -> js_sys::Promise {
+        let inner = self.inner.clone();
+        wasm_bindgen_futures::future_to_promise(async move {
+            let allowed = ["segments", "steps", "guidance", "seed", "foot_lock"];
+            let r: JsTimeline = parse_fields(request, "timeline", &allowed)?;
+            let cb = progress_fn(on_progress)?;
+            let s = &inner.salad;
+            let req = TimelineRequest { segments: r.segments, steps: r.steps, guidance: r.guidance, seed: r.seed };
+            let busy = start(&inner)?;
+            let job = s.start_timeline(&req).map_err(salad_error)?;
+            let mut ticker = JsTicker { cb, cancel: inner.cancel.clone() };
+            let lock = r.foot_lock.unwrap_or(s.foot_lock);
+            let m = engine::run_one(s, job, lock, &mut ticker).await.map_err(salad_error)?;
+            drop(busy);
+            Ok(motion_to_js(&m))
+        })
+    }
+
+    /// The exact left-right mirror of a motion (with `features`), its attention maps' parts swapped.
+    #[wasm_bindgen(unchecked_return_type = "Motion")]
+    pub fn reflect(
+        &self,
+        #[wasm_bindgen(unchecked_param_type = "Motion")] motion: &JsValue,
+    ) -> Result<JsValue, JsValue> {
+        let m = motion_from_js(motion)?;
+        Ok(motion_to_js(&self.inner.salad.reflect(&m).map_err(salad_error)?))
+    }
+}
