@@ -3,6 +3,32 @@
 use std::io::{Read, Write};
 use std::path::Path;
 
+/// What was wrong with a `.npy` file or its bytes.
+#[derive(Debug, thiserror::Error)]
+pub enum NpyError {
+    #[error("not a .npy file: {0}")]
+    Header(std::io::Error),
+    #[error("Fortran-ordered arrays are not supported")]
+    FortranOrder,
+    #[error("unsupported dtype {0}; expected float32 or float64")]
+    Dtype(String),
+    #[error("bad {dtype} data: {source}")]
+    Data { dtype: &'static str, source: std::io::Error },
+    #[error("truncated: shape {shape:?} needs {expected} values, found {found}")]
+    Truncated { shape: Vec<usize>, expected: usize, found: usize },
+    #[error("{}: {source}", path.display())]
+    Io { path: std::path::PathBuf, source: std::io::Error },
+    #[error("{}: {source}", path.display())]
+    File { path: std::path::PathBuf, source: Box<NpyError> },
+}
+
+/// For the callers whose errors are still text.
+impl From<NpyError> for String {
+    fn from(e: NpyError) -> String {
+        e.to_string()
+    }
+}
+
 /// An n-dimensional float32 array in C order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Array {
@@ -11,33 +37,34 @@ pub struct Array {
 }
 
 /// Parse `.npy` bytes holding float32 or float64 values (C order).
-pub fn read_bytes(bytes: &[u8]) -> Result<Array, String> {
-    let npy = npyz::NpyFile::new(bytes).map_err(|e| format!("not a .npy file: {e}"))?;
+pub fn read_bytes(bytes: &[u8]) -> Result<Array, NpyError> {
+    let npy = npyz::NpyFile::new(bytes).map_err(NpyError::Header)?;
     if npy.order() != npyz::Order::C {
-        return Err("Fortran-ordered arrays are not supported".into());
+        return Err(NpyError::FortranOrder);
     }
     let shape: Vec<usize> = npy.shape().iter().map(|&s| s as usize).collect();
     let expected: usize = shape.iter().product();
     let descr = npy.dtype().descr();
     let data: Vec<f32> = if descr.contains("f4") {
-        npy.into_vec::<f32>().map_err(|e| format!("bad float32 data: {e}"))?
+        npy.into_vec::<f32>().map_err(|source| NpyError::Data { dtype: "float32", source })?
     } else if descr.contains("f8") {
-        npy.into_vec::<f64>().map_err(|e| format!("bad float64 data: {e}"))?.into_iter().map(|v| v as f32).collect()
+        let v = npy.into_vec::<f64>().map_err(|source| NpyError::Data { dtype: "float64", source })?;
+        v.into_iter().map(|v| v as f32).collect()
     } else {
-        return Err(format!("unsupported dtype {descr}; expected float32 or float64"));
+        return Err(NpyError::Dtype(descr));
     };
     if data.len() != expected {
-        return Err(format!("truncated: shape {shape:?} needs {expected} values, found {}", data.len()));
+        return Err(NpyError::Truncated { shape, expected, found: data.len() });
     }
     Ok(Array { shape, data })
 }
 
-pub fn read(path: &Path) -> Result<Array, String> {
+pub fn read(path: &Path) -> Result<Array, NpyError> {
     let mut bytes = Vec::new();
     std::fs::File::open(path)
         .and_then(|mut f| f.read_to_end(&mut bytes))
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    read_bytes(&bytes).map_err(|e| format!("{}: {e}", path.display()))
+        .map_err(|source| NpyError::Io { path: path.to_path_buf(), source })?;
+    read_bytes(&bytes).map_err(|e| NpyError::File { path: path.to_path_buf(), source: Box::new(e) })
 }
 
 /// Serialise a float32 array as `.npy` bytes.
@@ -56,9 +83,11 @@ pub fn to_bytes(shape: &[usize], data: &[f32]) -> Vec<u8> {
     out
 }
 
-pub fn write(path: &Path, shape: &[usize], data: &[f32]) -> Result<(), String> {
+pub fn write(path: &Path, shape: &[usize], data: &[f32]) -> Result<(), NpyError> {
     let bytes = to_bytes(shape, data);
-    std::fs::File::create(path).and_then(|mut f| f.write_all(&bytes)).map_err(|e| format!("{}: {e}", path.display()))
+    std::fs::File::create(path)
+        .and_then(|mut f| f.write_all(&bytes))
+        .map_err(|source| NpyError::Io { path: path.to_path_buf(), source })
 }
 
 #[cfg(test)]

@@ -170,7 +170,7 @@ pub fn write_motion(path: &Path, m: &Motion) -> Result<(), String> {
     match path.extension().and_then(|e| e.to_str()) {
         Some("json") => std::fs::write(path, salad::pipeline::motion_json(m)).map_err(io),
         Some("bvh") => std::fs::write(path, salad::bvh::write_bvh(&HUMANML3D, &m.poses(), m.fps)?).map_err(io),
-        Some("npy") => npy::write(path, &[m.frames, 263], &m.features),
+        Some("npy") => Ok(npy::write(path, &[m.frames, 263], &m.features)?),
         Some("png") => {
             let poses = m.poses();
             let row = StripRow {
