@@ -60,7 +60,8 @@ pub fn balance_weights(
     label_power: f64,
 ) -> Vec<f64> {
     let label = |n: &str| labels.get(n.split('#').next().unwrap_or(n)).map_or("", String::as_str);
-    let (mut sources, mut groups): (HashMap<&str, usize>, HashMap<(&str, &str), usize>) = Default::default();
+    let mut sources: HashMap<&str, usize> = HashMap::new();
+    let mut groups: HashMap<(&str, &str), usize> = HashMap::new();
     for &n in names {
         *sources.entry(source_of(n)).or_default() += 1;
         *groups.entry((source_of(n), label(n))).or_default() += 1;

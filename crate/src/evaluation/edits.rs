@@ -70,14 +70,9 @@ pub fn jerk_near(joints: &[Pose], frame: usize, half: usize, fps: f64) -> Option
         if t + half < frame || t > frame + half {
             continue;
         }
-        for j in 0..joints[t].len() {
-            let d: f64 = (0..3)
-                .map(|k| {
-                    (joints[t][j][k] - 3.0 * joints[t - 1][j][k] + 3.0 * joints[t - 2][j][k] - joints[t - 3][j][k])
-                        .powi(2)
-                })
-                .sum::<f64>()
-                .sqrt();
+        let frames = joints[t].iter().zip(&joints[t - 1]).zip(&joints[t - 2]).zip(&joints[t - 3]);
+        for (((a, b), c), e) in frames {
+            let d: f64 = (0..3).map(|k| (a[k] - 3.0 * b[k] + 3.0 * c[k] - e[k]).powi(2)).sum::<f64>().sqrt();
             sum += d * fps.powi(3);
             count += 1;
         }

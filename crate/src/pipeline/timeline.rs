@@ -111,8 +111,8 @@ impl TimelineRequest {
 
 /// The job of a window: the first generates, the others inpaint.
 enum WindowJob {
-    First(GenerateJob),
-    Next(InpaintJob),
+    First(Box<GenerateJob>),
+    Next(Box<InpaintJob>),
 }
 
 /// A whole timeline as one job: window after window, each started from the
@@ -143,14 +143,14 @@ impl TimelineJob {
             seed: self.seed.wrapping_add(k as u64),
         };
         Ok(match &self.last {
-            None => WindowJob::First(s.start_generate(&g)?),
+            None => WindowJob::First(Box::new(s.start_generate(&g)?)),
             Some(prev) => {
                 let [_, t, parts, c] = prev.dims();
                 let tail = prev.clone().narrow(1, t - OVERLAP_TOKENS, OVERLAP_TOKENS);
                 let source = Tensor::cat(vec![tail, Tensor::zeros([1, w.new, parts, c], &prev.device())], 1);
                 // No blend: the overlap must come out exactly as kept to join the windows.
                 let keep = Keep { frames: vec![[0, 4 * OVERLAP_TOKENS]], parts: vec![], blend: 0 };
-                WindowJob::Next(s.start_inpaint(source, &InpaintRequest { generate: g, keep })?)
+                WindowJob::Next(Box::new(s.start_inpaint(source, &InpaintRequest { generate: g, keep })?))
             }
         })
     }

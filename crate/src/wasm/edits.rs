@@ -12,13 +12,14 @@
 
 use super::engine;
 use super::generator::{
-    default_guidance, default_steps, parse_fields, progress_fn, prop, salad_error, start, Generator, JsTicker,
+    default_guidance, default_steps, parse_fields, progress_fn, prop, salad_error, start, Generator, Inner, JsTicker,
 };
 use super::js_error;
 use super::motion_js::{motion_from_js, motion_to_js};
 use crate::motion::Features;
-use crate::pipeline::{GenerateRequest, InpaintRequest, Keep, Segment, TimelineRequest};
+use crate::pipeline::{GenerateRequest, InpaintRequest, Job, Keep, Salad, SaladError, Segment, TimelineRequest};
 use serde::Deserialize;
+use std::rc::Rc;
 use wasm_bindgen::prelude::*;
 
 #[derive(Deserialize)]
@@ -51,6 +52,23 @@ struct JsTimeline {
     foot_lock: Option<bool>,
 }
 
+/// One motion from a job: the generator marked busy, progress after every step.
+async fn drive<J: Job>(
+    inner: &Rc<Inner>,
+    on_progress: JsValue,
+    foot_lock: Option<bool>,
+    job: impl FnOnce(&Salad) -> Result<J, SaladError>,
+) -> Result<JsValue, JsValue> {
+    let cb = progress_fn(on_progress)?;
+    let busy = start(inner)?;
+    let s = &inner.salad;
+    let job = job(s).map_err(salad_error)?;
+    let mut ticker = JsTicker { cb, cancel: inner.cancel.clone() };
+    let m = engine::run_one(s, job, foot_lock.unwrap_or(s.foot_lock), &mut ticker).await.map_err(salad_error)?;
+    drop(busy);
+    Ok(motion_to_js(&m))
+}
+
 #[wasm_bindgen]
 impl Generator {
     /// Keep frames and body parts of `source` (a motion with `features`) and
@@ -69,7 +87,6 @@ impl Generator {
                 .map_err(|e| js_error(format!("inpaint's source: {}", super::generator::describe(&e))))?;
             let allowed = ["prompt", "source", "keep", "steps", "guidance", "seed", "foot_lock"];
             let r: JsInpaint = parse_fields(request, "inpaint", &allowed)?;
-            let cb = progress_fn(on_progress)?;
             let s = &inner.salad;
             let dim = s.normalizer.dim();
             if source.features.len() != source.frames * dim {
@@ -81,24 +98,10 @@ impl Generator {
             }
             let frames = source.frames / 4 * 4;
             let features = Features { dim, data: source.features[..frames * dim].to_vec() };
-            let busy = start(&inner)?;
-            let z = s.encode(&features).map_err(salad_error)?;
-            let req = InpaintRequest {
-                generate: GenerateRequest {
-                    prompt: r.prompt,
-                    frames,
-                    steps: r.steps,
-                    guidance: r.guidance,
-                    seed: r.seed,
-                },
-                keep: r.keep,
-            };
-            let job = s.start_inpaint(z, &req).map_err(salad_error)?;
-            let mut ticker = JsTicker { cb, cancel: inner.cancel.clone() };
-            let lock = r.foot_lock.unwrap_or(s.foot_lock);
-            let m = engine::run_one(s, job, lock, &mut ticker).await.map_err(salad_error)?;
-            drop(busy);
-            Ok(motion_to_js(&m))
+            let generate =
+                GenerateRequest { prompt: r.prompt, frames, steps: r.steps, guidance: r.guidance, seed: r.seed };
+            let req = InpaintRequest { generate, keep: r.keep };
+            drive(&inner, on_progress, r.foot_lock, |s| s.start_inpaint(s.encode(&features)?, &req)).await
         })
     }
 
@@ -115,16 +118,8 @@ impl Generator {
         wasm_bindgen_futures::future_to_promise(async move {
             let allowed = ["segments", "steps", "guidance", "seed", "foot_lock"];
             let r: JsTimeline = parse_fields(request, "timeline", &allowed)?;
-            let cb = progress_fn(on_progress)?;
-            let s = &inner.salad;
             let req = TimelineRequest { segments: r.segments, steps: r.steps, guidance: r.guidance, seed: r.seed };
-            let busy = start(&inner)?;
-            let job = s.start_timeline(&req).map_err(salad_error)?;
-            let mut ticker = JsTicker { cb, cancel: inner.cancel.clone() };
-            let lock = r.foot_lock.unwrap_or(s.foot_lock);
-            let m = engine::run_one(s, job, lock, &mut ticker).await.map_err(salad_error)?;
-            drop(busy);
-            Ok(motion_to_js(&m))
+            drive(&inner, on_progress, r.foot_lock, |s| s.start_timeline(&req)).await
         })
     }
 
