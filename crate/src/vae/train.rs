@@ -60,6 +60,12 @@ pub struct TrainConfig {
     /// A fresh run starts from these weights ([`Vae::load_weights`]) with a
     /// new optimizer and schedule: fine-tuning a trained VAE.
     pub init: Option<PathBuf>,
+    /// How the caller weighted the training clips, recorded in `train_config.json`.
+    pub balance: crate::data::balance::Balance,
+    /// The weight of each training clip (from `balance`; None draws windows
+    /// uniformly). Not written out: the command computes it again on resume.
+    #[serde(skip)]
+    pub clip_weights: Option<Vec<f64>>,
 }
 
 impl Default for TrainConfig {
@@ -83,6 +89,8 @@ impl Default for TrainConfig {
             val_max_clips: None,
             log_every: 50,
             init: None,
+            balance: Default::default(),
+            clip_weights: None,
         }
     }
 }
@@ -123,11 +131,14 @@ pub struct TrainReport {
     pub weights: PathBuf,
 }
 
-/// Draws random windows uniformly over all (clip, start frame) pairs.
+/// Draws random windows uniformly over all (clip, start frame) pairs, or,
+/// with clip weights, a clip by its weight and then a start in it uniformly.
 pub struct WindowSampler<'a> {
     clips: Vec<&'a Features>,
     /// `cum[i]`: number of windows in clips before i.
     cum: Vec<usize>,
+    /// Running sums of the kept clips' weights, when weighted.
+    weights: Option<Vec<f64>>,
     window: usize,
 }
 
@@ -140,7 +151,31 @@ impl<'a> WindowSampler<'a> {
         for c in &kept {
             cum.push(cum.last().unwrap() + c.frames() - window + 1);
         }
-        (WindowSampler { clips: kept, cum, window }, skipped)
+        (WindowSampler { clips: kept, cum, weights: None, window }, skipped)
+    }
+
+    /// As [`WindowSampler::new`], each clip drawn in proportion to its weight
+    /// (`weights[i]` for `clips[i]`; see [`crate::data::balance`]).
+    pub fn weighted(clips: &'a [Features], window: usize, weights: &[f64]) -> Result<(Self, usize), String> {
+        if weights.len() != clips.len() {
+            return Err(format!("{} clip weights for {} clips", weights.len(), clips.len()));
+        }
+        let (mut s, skipped) = Self::new(clips, window);
+        let mut acc = 0.0;
+        let sums: Vec<f64> = clips
+            .iter()
+            .zip(weights)
+            .filter(|(c, _)| c.frames() >= window)
+            .map(|(_, &w)| {
+                acc += w.max(0.0);
+                acc
+            })
+            .collect();
+        if acc <= 0.0 {
+            return Err("every clip weight is zero".into());
+        }
+        s.weights = Some(sums);
+        Ok((s, skipped))
     }
 
     pub fn is_empty(&self) -> bool {
@@ -152,9 +187,18 @@ impl<'a> WindowSampler<'a> {
         let dim = norm.dim();
         let mut out = Vec::with_capacity(batch * self.window * dim);
         for _ in 0..batch {
-            let k = rng.random_range(0..*self.cum.last().unwrap());
-            let i = self.cum.partition_point(|&c| c <= k) - 1;
-            let start = k - self.cum[i];
+            let (i, start) = match &self.weights {
+                None => {
+                    let k = rng.random_range(0..*self.cum.last().unwrap());
+                    let i = self.cum.partition_point(|&c| c <= k) - 1;
+                    (i, k - self.cum[i])
+                }
+                Some(sums) => {
+                    let r = rng.random::<f64>() * sums.last().copied().unwrap_or(0.0);
+                    let i = sums.partition_point(|&c| c <= r).min(sums.len() - 1);
+                    (i, rng.random_range(0..=self.clips[i].frames() - self.window))
+                }
+            };
             let rows = &self.clips[i].data[start * dim..(start + self.window) * dim];
             out.extend(
                 rows.chunks(dim).flat_map(|r| r.iter().zip(&norm.mean).zip(&norm.std).map(|((v, m), s)| (v - m) / s)),
@@ -226,7 +270,10 @@ pub fn train_on(
     if let Some(c) = train.iter().chain(val).find(|c| c.dim != normalizer.dim()) {
         return Err(format!("a clip has {} channels, expected {}", c.dim, normalizer.dim()));
     }
-    let (sampler, skipped_train) = WindowSampler::new(train, cfg.window);
+    let (sampler, skipped_train) = match &cfg.clip_weights {
+        None => WindowSampler::new(train, cfg.window),
+        Some(w) => WindowSampler::weighted(train, cfg.window, w)?,
+    };
     if sampler.is_empty() {
         return Err(format!("no training clip has {} frames or more", cfg.window));
     }

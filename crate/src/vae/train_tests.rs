@@ -232,3 +232,27 @@ fn bench_train_step() {
         println!("step {i}: {:.3} s", t.elapsed().as_secs_f64());
     }
 }
+
+#[test]
+fn weighted_windows_follow_the_clip_weights() {
+    // Clip 0 is long (many windows) but weighs 1; clip 1 is short and weighs 3.
+    let clips = vec![sine_clip(200, 0.0), sine_clip(24, 1.0), sine_clip(8, 2.0)];
+    let norm = Normalizer::fit(&clips.iter().collect::<Vec<_>>(), 22).unwrap();
+    let (s, skipped) = WindowSampler::weighted(&clips, 16, &[1.0, 3.0, 5.0]).unwrap();
+    assert_eq!(skipped, 1, "the 8-frame clip is shorter than a window");
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let n = 4000;
+    let x = s.batch(&mut rng, n, &norm);
+    // A window from clip 1 starts with one of its first 9 rows.
+    let from_short = (0..n)
+        .filter(|&b| (0..9).any(|t| normalised_row(&clips[1], t, &norm) == x[b * 16 * 263..b * 16 * 263 + 263]))
+        .count();
+    let share = from_short as f64 / n as f64;
+    assert!((share - 0.75).abs() < 0.03, "clip 1's share {share}, expected 3/4");
+    assert!(WindowSampler::weighted(&clips, 16, &[1.0]).is_err());
+    assert!(WindowSampler::weighted(&clips, 16, &[0.0, 0.0, 1.0]).is_err(), "only the skipped clip weighs");
+}
+
+fn normalised_row(c: &Features, t: usize, norm: &Normalizer) -> Vec<f32> {
+    c.row(t).iter().zip(&norm.mean).zip(&norm.std).map(|((v, m), s)| (v - m) / s).collect()
+}

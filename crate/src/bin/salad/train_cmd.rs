@@ -51,6 +51,14 @@ pub struct VaeArgs {
     /// decays once late spends fewer steps at a rate too small to move.
     #[arg(long, value_delimiter = ',', default_values_t = [0.6, 0.85])]
     pub milestones: Vec<f64>,
+    /// Draw a source of n clips in proportion to n^(1-S), then a label of n
+    /// clips within it to n^(1-L), then a clip, then a window in it (0 and 0:
+    /// uniform over all windows; data::balance).
+    #[arg(long, default_value_t = 0.0)]
+    pub balance_source: f64,
+    /// The label power L of --balance-source's draws.
+    #[arg(long, default_value_t = 0.0)]
+    pub balance_label: f64,
 }
 
 pub fn vae(a: VaeArgs) -> Result<(), String> {
@@ -63,7 +71,7 @@ pub fn vae(a: VaeArgs) -> Result<(), String> {
     }
     let train = load_split(&a.dataset, "train", 1)?;
     let val = load_split(&a.dataset, "val", 1)?;
-    let cfg = TrainConfig {
+    let mut cfg = TrainConfig {
         vae,
         milestones: a.milestones.clone(),
         seed: a.seed,
@@ -77,8 +85,14 @@ pub fn vae(a: VaeArgs) -> Result<(), String> {
         val_max_clips: Some(a.val_clips),
         init: carried_init(&a.out, a.init.clone(), a.resume),
         loss: salad::vae::LossWeights { heading: a.heading_weight, ..Default::default() },
+        balance: salad::data::balance::Balance { source: a.balance_source, label: a.balance_label },
         ..TrainConfig::default()
     };
+    if !cfg.balance.is_uniform() {
+        let labels = salad::data::loader::load_labels(&a.dataset)?;
+        let names: Vec<&str> = train.clips.iter().map(|c| c.name.as_str()).collect();
+        cfg.clip_weights = Some(cfg.balance.weights(&names, &labels).map_err(|e| e.to_string())?);
+    }
     let feats = |d: &salad::data::loader::Dataset| d.clips.iter().map(|c| c.features.clone()).collect::<Vec<_>>();
     println!("training the VAE on {} clips (val {}), {} steps", train.clips.len(), val.clips.len(), a.steps);
     let device = a.backend.device().autodiff();
