@@ -31,6 +31,19 @@ pub fn convert_clip(clip: &SourceClip) -> Result<Vec<Pose>, String> {
     Ok(resample(&joints, fps, FPS))
 }
 
+/// HumanML3D joints at 20 fps of a BVH file a user brings, of any rig the
+/// dataset builder reads (not canonicalised).
+pub fn user_bvh_joints(path: &std::path::Path) -> Result<Vec<Pose>, String> {
+    convert_clip(&SourceClip {
+        take: path.display().to_string(),
+        path: path.to_path_buf(),
+        asf: None,
+        fps: None,
+        label: super::sources::ClipLabel::Cmu { description: String::new(), sentences: vec![] },
+        trim_end: 0.0,
+    })
+}
+
 /// HumanML3D features (RAW, 263 channels) of a motion file a user brings: a BVH
 /// of any rig the dataset builder reads (retargeted, resampled to 20 fps,
 /// canonicalised), or a `.npy` of features as `salad generate` writes them.
@@ -45,15 +58,7 @@ pub fn motion_file_features(path: &std::path::Path) -> Result<crate::motion::Fea
             }
         }
         Some("bvh") => {
-            let clip = SourceClip {
-                take: path.display().to_string(),
-                path: path.to_path_buf(),
-                asf: None,
-                fps: None,
-                label: super::sources::ClipLabel::Cmu { description: String::new(), sentences: vec![] },
-                trim_end: 0.0,
-            };
-            let joints = convert_clip(&clip)?;
+            let joints = user_bvh_joints(path)?;
             let (features, _) = crate::motion::features::process_file(
                 &crate::HUMANML3D,
                 &joints,

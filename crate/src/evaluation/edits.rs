@@ -2,6 +2,7 @@
 //! distance of kept frames and kept body parts from the source, and the jerk
 //! at a seam against the jerk of the rest of the motion.
 
+use super::physics::jerk_at;
 use crate::motion::Features;
 
 /// Joints of each latent body part (`pipeline::inpaint::PART_NAMES` order):
@@ -65,18 +66,8 @@ pub fn kept_parts_mm(source: (&Features, &[Pose]), out: (&Features, &[Pose]), pa
 /// Mean jerk magnitude (m/s³) of all joints over the third differences that
 /// end within `half` frames of `frame`: the seam's jerk.
 pub fn jerk_near(joints: &[Pose], frame: usize, half: usize, fps: f64) -> Option<f64> {
-    let (mut sum, mut count) = (0.0, 0usize);
-    for t in 3..joints.len() {
-        if t + half < frame || t > frame + half {
-            continue;
-        }
-        let frames = joints[t].iter().zip(&joints[t - 1]).zip(&joints[t - 2]).zip(&joints[t - 3]);
-        for (((a, b), c), e) in frames {
-            let d: f64 = (0..3).map(|k| (a[k] - 3.0 * b[k] + 3.0 * c[k] - e[k]).powi(2)).sum::<f64>().sqrt();
-            sum += d * fps.powi(3);
-            count += 1;
-        }
-    }
+    let near = (3..joints.len()).filter(|&t| t + half >= frame && t <= frame + half);
+    let (sum, count) = near.map(|t| jerk_at(joints, t, fps)).fold((0.0, 0), |(s, c), (a, b)| (s + a, c + b));
     (count > 0).then(|| sum / count as f64)
 }
 

@@ -54,15 +54,7 @@ pub fn physics(joints: &[Vec<[f64; 3]>], skel: &Skeleton, fps: f64) -> PhysicsSt
     }
     let penetration =
         joints.iter().map(|p| (-p.iter().map(|j| j[1]).fold(f64::INFINITY, f64::min)).max(0.0)).sum::<f64>();
-    let (mut jerk, mut jn) = (0.0, 0usize);
-    for w in joints.windows(4) {
-        // w[3] is frame t, w[0] frame t - 3.
-        for (((a, b), c), e) in w[3].iter().zip(&w[2]).zip(&w[1]).zip(&w[0]) {
-            let d: f64 = (0..3).map(|k| (a[k] - 3.0 * b[k] + 3.0 * c[k] - e[k]).powi(2)).sum::<f64>().sqrt();
-            jerk += d * fps.powi(3);
-            jn += 1;
-        }
-    }
+    let (jerk, jn) = (3..n).map(|t| jerk_at(joints, t, fps)).fold((0.0, 0), |(s, c), (a, b)| (s + a, c + b));
     PhysicsStats {
         skating_m_s: if contacts > 0 { slide / contacts as f64 } else { 0.0 },
         skating_wide_m_s: if contacts_wide > 0 { slide_wide / contacts_wide as f64 } else { 0.0 },
@@ -71,6 +63,16 @@ pub fn physics(joints: &[Vec<[f64; 3]>], skel: &Skeleton, fps: f64) -> PhysicsSt
         jitter_m_s3: if jn > 0 { jerk / jn as f64 } else { 0.0 },
         frames: n,
     }
+}
+
+/// The summed jerk magnitude (m/s³) of every joint over the third difference
+/// ending at frame `t` (≥ 3), and the number of joints.
+pub fn jerk_at(joints: &[Vec<[f64; 3]>], t: usize, fps: f64) -> (f64, usize) {
+    let frames = joints[t].iter().zip(&joints[t - 1]).zip(&joints[t - 2]).zip(&joints[t - 3]);
+    let sum = frames
+        .map(|(((a, b), c), e)| (0..3).map(|k| (a[k] - 3.0 * b[k] + 3.0 * c[k] - e[k]).powi(2)).sum::<f64>().sqrt())
+        .sum::<f64>();
+    (sum * fps.powi(3), joints[t].len())
 }
 
 /// Frame-weighted mean of several motions' statistics.

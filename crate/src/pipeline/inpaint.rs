@@ -8,9 +8,8 @@
 //! regenerates joins what is kept. The last step lands on the clean source.
 
 use super::request::{GenerateRequest, Motion};
-use super::sample::{initial_noise, GenerateJob, Job, Latents};
+use super::sample::{GenerateJob, Job, Latents};
 use super::{Progress, Salad, SaladError};
-use crate::diffusion::Ddim;
 use crate::motion::Features;
 use burn::tensor::{Tensor, TensorData};
 use serde::{Deserialize, Serialize};
@@ -121,9 +120,9 @@ pub struct InpaintJob {
 
 impl InpaintJob {
     /// Kept tokens from the source noised to timestep `t` (clean past the last step).
-    fn hold(&mut self, ddim: &Ddim, t: Option<usize>) {
+    fn hold(&mut self, t: Option<usize>) {
         let known = match t {
-            Some(t) => ddim.schedule.add_noise(self.source.clone(), self.noise.clone(), &[t]),
+            Some(t) => self.inner.schedule().0.schedule.add_noise(self.source.clone(), self.noise.clone(), &[t]),
             None => self.source.clone(),
         };
         let z = self.inner.z.clone();
@@ -135,9 +134,9 @@ impl Job for InpaintJob {
     fn step(&mut self, s: &Salad) {
         let (ddim, i) = self.inner.schedule();
         let Some(&t) = ddim.timesteps.get(i) else { return };
-        let ddim = ddim.clone();
+        let landing = ddim.prev(t);
         self.inner.step(s);
-        self.hold(&ddim, ddim.prev(t));
+        self.hold(landing);
     }
 
     fn done(&self) -> usize {
@@ -181,11 +180,11 @@ impl Salad {
         }
         let device = self.device();
         let mask = Tensor::<4>::from_data(TensorData::new(r.keep.mask(g.frames)?, [1, t, 7, 1]), &device);
-        let mut job =
-            InpaintJob { inner: self.start_generate(g)?, source, noise: initial_noise(g.seed, t, c, &device), mask };
-        let (ddim, _) = job.inner.schedule();
-        let (ddim, first) = (ddim.clone(), ddim.timesteps[0]);
-        job.hold(&ddim, Some(first));
+        // The generation's own initial noise also noises the kept tokens.
+        let inner = self.start_generate(g)?;
+        let (noise, first) = (inner.z.clone(), inner.schedule().0.timesteps[0]);
+        let mut job = InpaintJob { inner, source, noise, mask };
+        job.hold(Some(first));
         Ok(job)
     }
 

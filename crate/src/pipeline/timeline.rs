@@ -115,6 +115,29 @@ enum WindowJob {
     Next(Box<InpaintJob>),
 }
 
+impl WindowJob {
+    /// One step; true once the window is done.
+    fn step(&mut self, s: &Salad) -> bool {
+        match self {
+            WindowJob::First(j) => {
+                j.step(s);
+                j.done() == j.total()
+            }
+            WindowJob::Next(j) => {
+                j.step(s);
+                j.done() == j.total()
+            }
+        }
+    }
+
+    fn latent(self) -> Tensor<4> {
+        match self {
+            WindowJob::First(j) => j.latents().remove(0).z,
+            WindowJob::Next(j) => j.latents().remove(0).z,
+        }
+    }
+}
+
 /// A whole timeline as one job: window after window, each started from the
 /// latent the one before left; progress counts the steps of all windows.
 pub struct TimelineJob {
@@ -171,25 +194,12 @@ impl Job for TimelineJob {
                 }
             }
         };
-        let finished = match &mut job {
-            WindowJob::First(j) => {
-                j.step(s);
-                j.done() == j.total()
-            }
-            WindowJob::Next(j) => {
-                j.step(s);
-                j.done() == j.total()
-            }
-        };
         self.done += 1;
-        if !finished {
+        if !job.step(s) {
             self.current = Some((k, job));
             return;
         }
-        let z = match job {
-            WindowJob::First(j) => j.latents().remove(0).z,
-            WindowJob::Next(j) => j.latents().remove(0).z,
-        };
+        let z = job.latent();
         let new = self.windows[k].new;
         self.pieces.push(if self.last.is_none() { z.clone() } else { z.clone().narrow(1, OVERLAP_TOKENS, new) });
         self.last = Some(z);

@@ -98,15 +98,7 @@ pub fn strip(a: StripArgs) -> Result<(), String> {
         motions.push((name.clone(), load_joints(&a.dataset, name)?));
     }
     for path in &a.bvh {
-        let clip = sources::SourceClip {
-            take: path.display().to_string(),
-            path: path.clone(),
-            asf: None,
-            fps: None,
-            label: sources::ClipLabel::Cmu { description: String::new(), sentences: vec![] },
-            trim_end: 0.0,
-        };
-        let joints = salad::data::convert::convert_clip(&clip)?;
+        let joints = salad::data::convert::user_bvh_joints(path)?;
         let canon = salad::motion::features::canonicalize(&HUMANML3D, &joints);
         motions.push((path.file_name().unwrap_or_default().to_string_lossy().into_owned(), canon));
     }

@@ -232,7 +232,7 @@ pub fn generate(g: GenerateArgs) -> Result<(), String> {
             let near = salad::evaluation::edits::jerk_near(&joints, f, 2, m.fps).unwrap_or(f64::NAN);
             println!("transition to {:?} at {:.1} s: jerk {near:.0} m/s^3", seg.prompt, seg.start);
         }
-        let all = salad::evaluation::edits::jerk_near(&joints, m.frames / 2, m.frames, m.fps).unwrap_or(f64::NAN);
+        let all = salad::evaluation::physics(&joints, &HUMANML3D, m.fps).jitter_m_s3;
         println!(
             "wrote {} ({} frames, {:.1} s, {} windows; jerk over the whole motion {all:.0} m/s^3)",
             a.out.display(),
@@ -391,10 +391,10 @@ fn inpaint(a: &EditArgs, salad: &Salad) -> Result<(), String> {
     if let Some(mm) = kept_parts_mm((&feats(&source), &sp), (&feats(&out), &op), &parts) {
         println!("kept parts: {mm:.1} mm from the source (joints in the root's frame, the root's path)");
     }
+    let all = salad::evaluation::physics(&op, &HUMANML3D, out.fps).jitter_m_s3;
     for &[s, t] in &keep.frames {
         for seam in [s, t].into_iter().filter(|&f| f > 0 && f < out.frames) {
             let near = jerk_near(&op, seam, 2, out.fps).unwrap_or(f64::NAN);
-            let all = jerk_near(&op, out.frames / 2, out.frames, out.fps).unwrap_or(f64::NAN);
             println!("seam at frame {seam}: jerk {near:.0} m/s^3 (whole motion {all:.0})");
         }
     }

@@ -88,11 +88,8 @@ pub fn vae(a: VaeArgs) -> Result<(), String> {
         balance: salad::data::balance::Balance { source: a.balance_source, label: a.balance_label },
         ..TrainConfig::default()
     };
-    if !cfg.balance.is_uniform() {
-        let labels = salad::data::loader::load_labels(&a.dataset)?;
-        let names: Vec<&str> = train.clips.iter().map(|c| c.name.as_str()).collect();
-        cfg.clip_weights = Some(cfg.balance.weights(&names, &labels).map_err(|e| e.to_string())?);
-    }
+    let names: Vec<&str> = train.clips.iter().map(|c| c.name.as_str()).collect();
+    cfg.clip_weights = balanced_weights(&a.dataset, &names, &cfg.balance)?;
     let feats = |d: &salad::data::loader::Dataset| d.clips.iter().map(|c| c.features.clone()).collect::<Vec<_>>();
     println!("training the VAE on {} clips (val {}), {} steps", train.clips.len(), val.clips.len(), a.steps);
     let device = a.backend.device().autodiff();
@@ -258,25 +255,11 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
     let (mut train_lat, train_names, dropped) =
         far_posteriors_out(encode_clips(&vae, &train_set.clips, norm, &device)?, &train_set.clips, a.max_latent);
     let balance = salad::data::balance::Balance { source: a.balance_source, label: a.balance_label };
-    if !balance.is_uniform() {
-        let labels = salad::data::loader::load_labels(&a.dataset)?;
-        let names: Vec<&str> = train_names.iter().map(String::as_str).collect();
-        let weights = balance.weights(&names, &labels).map_err(|e| e.to_string())?;
+    let names: Vec<&str> = train_names.iter().map(String::as_str).collect();
+    if let Some(weights) = balanced_weights(&a.dataset, &names, &balance)? {
         for (clip, w) in train_lat.iter_mut().zip(&weights) {
             clip.weight = *w;
         }
-        let total: f64 = weights.iter().sum();
-        let mut shares: std::collections::BTreeMap<&str, f64> = Default::default();
-        for (n, w) in names.iter().zip(&weights) {
-            *shares.entry(salad::data::balance::source_of(n)).or_default() += w / total;
-        }
-        let shares: Vec<String> = shares.iter().map(|(s, f)| format!("{s} {:.0} %", 100.0 * f)).collect();
-        println!(
-            "balanced draws (source power {}, label power {}): {}",
-            balance.source,
-            balance.label,
-            shares.join(", ")
-        );
     }
     let (val_lat, _, val_dropped) =
         far_posteriors_out(encode_clips(&vae, &val_set.clips, norm, &device)?, &val_set.clips, a.max_latent);
@@ -340,6 +323,28 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
         })?;
     }
     Ok(())
+}
+
+/// The clips' draw weights under `balance` (None when it is uniform), and the
+/// share of the draws each source gets, printed.
+fn balanced_weights(
+    dataset: &Path,
+    names: &[&str],
+    balance: &salad::data::balance::Balance,
+) -> Result<Option<Vec<f64>>, String> {
+    if balance.is_uniform() {
+        return Ok(None);
+    }
+    let labels = salad::data::loader::load_labels(dataset)?;
+    let weights = balance.weights(names, &labels).map_err(|e| e.to_string())?;
+    let total: f64 = weights.iter().sum();
+    let mut shares: std::collections::BTreeMap<&str, f64> = Default::default();
+    for (n, w) in names.iter().zip(&weights) {
+        *shares.entry(salad::data::balance::source_of(n)).or_default() += w / total;
+    }
+    let shares: Vec<String> = shares.iter().map(|(s, f)| format!("{s} {:.0} %", 100.0 * f)).collect();
+    println!("balanced draws (source power {}, label power {}): {}", balance.source, balance.label, shares.join(", "));
+    Ok(Some(weights))
 }
 
 /// Leave out the clips whose posterior reaches past `limit`
