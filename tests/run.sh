@@ -56,12 +56,14 @@ fi
 echo "== page and npm package (dev build, untrained bundle)"
 SALAD_WASM_PROFILE=--dev SALAD_MODEL=build/model-random bash scripts/build-web.sh
 
-echo "== npm smoke test (Node $(node --version), bundler target)"
+# playwright-core, the Khronos glTF Validator and three.js (tests/browser/package.json).
+[ -d tests/browser/node_modules/three ] || npm ci --prefix tests/browser --no-audit --no-fund
+
+echo "== npm package tests (Node $(node --version), bundler target)"
 node --experimental-wasm-modules --test tests/npm/ 2>&1 | tee /tmp/salad-npm-tests.log
-need "$(count /tmp/salad-npm-tests.log '^# pass [0-9]+')" 1 "npm smoke test"
+need "$(count /tmp/salad-npm-tests.log '^# pass [0-9]+')" 2 "npm package tests"
 
 echo "== page end-to-end test (playwright-core, /usr/bin/chromium)"
-[ -d tests/browser/node_modules/playwright-core ] || npm ci --prefix tests/browser --no-audit --no-fund
 node --test tests/browser/e2e.test.mjs 2>&1 | tee /tmp/salad-e2e-tests.log
 need "$(count /tmp/salad-e2e-tests.log '^# pass [0-9]+')" 1 "page test"
 echo "screenshot: target/e2e/page.png"

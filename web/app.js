@@ -1,6 +1,6 @@
 // The page: controls, the worker that runs the model, two three-d views played in sync,
 // the cross-attention heat map linked to the playhead, downloads and share links.
-import init, { Renderer, toBvh, toJson } from "./pkg/salad.js";
+import init, { Renderer, toBvh, toGlb, toJson } from "./pkg/salad.js";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
@@ -182,8 +182,8 @@ function show(source, edited) {
   $("scrub").max = Math.max(0, source.frames - 1);
   state.t = 0;
   state.dirty = true;
-  $("dlBvh").disabled = $("dlJson").disabled = false;
-  $("dlEditBvh").disabled = $("dlEditJson").disabled = !edited;
+  $("dlBvh").disabled = $("dlGlb").disabled = $("dlJson").disabled = false;
+  $("dlEditBvh").disabled = $("dlEditGlb").disabled = $("dlEditJson").disabled = !edited;
   $("editBtn").disabled = false;
 }
 
@@ -264,9 +264,9 @@ async function updateWords() {
   (words || []).forEach((w) => sel.add(new Option(w, w)));
 }
 
-function download(name, text, type) {
+function download(name, data, type) {
   const a = document.createElement("a");
-  a.href = URL.createObjectURL(new Blob([text], { type }));
+  a.href = URL.createObjectURL(new Blob([data], { type }));
   a.download = name;
   document.body.appendChild(a);
   a.click();
@@ -286,8 +286,10 @@ $("editKind").onchange = () => { for (const d of document.querySelectorAll(".edi
 $("reweightScale").oninput = () => { $("reweightScaleOut").textContent = $("reweightScale").value; };
 $("prompt").addEventListener("change", () => state.ready && updateWords());
 $("dlBvh").onclick = () => guard(() => download(slug() + ".bvh", toBvh(state.source), "text/plain"));
+$("dlGlb").onclick = () => guard(() => download(slug() + ".glb", toGlb(state.source), "model/gltf-binary"));
 $("dlJson").onclick = () => guard(() => download(slug() + ".json", toJson(state.source), "application/json"));
 $("dlEditBvh").onclick = () => guard(() => download(slug() + "-edited.bvh", toBvh(state.edited), "text/plain"));
+$("dlEditGlb").onclick = () => guard(() => download(slug() + "-edited.glb", toGlb(state.edited), "model/gltf-binary"));
 $("dlEditJson").onclick = () => guard(() => download(slug() + "-edited.json", toJson(state.edited), "application/json"));
 $("share").onclick = async () => { settingsToUrl(); try { await navigator.clipboard.writeText(location.href); status("Link copied."); } catch { status("Copy this page's address to share: " + location.href); } };
 document.addEventListener("keydown", (e) => { if (e.key === "Enter" && (e.ctrlKey || e.metaKey)) generate(); });

@@ -69,6 +69,13 @@ test("the page generates, edits, draws and downloads", { timeout: 600_000 }, asy
     assert.equal(bvh.joints, 22);
     assert.equal(bvh.frames, 40);
     assert.ok(Math.abs(bvh.ft - 0.05) < 1e-6);
+    // And the glTF binary (its contents are checked by tests/npm/glb.test.mjs).
+    const [glb] = await Promise.all([page.waitForEvent("download"), page.click("#dlGlb")]);
+    assert.match(glb.suggestedFilename(), /\.glb$/);
+    await glb.saveAs(join(out, "motion.glb"));
+    const bytes = readFileSync(join(out, "motion.glb"));
+    assert.equal(bytes.subarray(0, 4).toString("latin1"), "glTF");
+    assert.equal(bytes.readUInt32LE(8), bytes.length, "the GLB header's length is the file's");
     await page.screenshot({ path: join(out, "page.png") });
     assert.deepEqual(errors, [], "no errors in the console");
   } finally {

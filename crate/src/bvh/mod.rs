@@ -1,13 +1,15 @@
-//! BVH motion files: reading (plain or gzip) with forward kinematics to
-//! global joint positions, and writing a 22-joint motion as BVH.
+//! Motion files: BVH reading (plain or gzip) with forward kinematics to
+//! global joint positions, and writing a 22-joint motion as BVH or glTF.
 //!
 //! Parsing uses the `bvh_anim` crate; this module adds what it lacks: the
 //! channel-order-aware forward kinematics and an exporter that solves joint
 //! rotations from positions.
 
+mod glb;
 mod write;
 
-pub use write::{write_bvh, BVH_UNITS_PER_METRE};
+pub use glb::write_glb;
+pub use write::{write_bvh, ExportError, BVH_UNITS_PER_METRE};
 
 use crate::motion::quat::*;
 use std::io::Read;

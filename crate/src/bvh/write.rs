@@ -108,36 +108,76 @@ fn depth(parents: &[Option<usize>], mut j: usize) -> usize {
     d
 }
 
-/// Write frames × joints positions (metres, Y up) as BVH text at `fps`.
-pub fn write_bvh(skel: &Skeleton, frames: &[Vec<Vec3>], fps: f64) -> Result<String, String> {
+/// Why a motion cannot be written to a file.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    #[error("cannot write a motion with no frames")]
+    NoFrames,
+    #[error("frame {frame} has {got} joints, the skeleton {want}")]
+    JointCount { frame: usize, got: usize, want: usize },
+    #[error("frame {frame}: positions contain NaN or infinity")]
+    NotFinite { frame: usize },
+    #[error("frame rate must be positive, got {0}")]
+    FrameRate(f64),
+}
+
+/// A motion solved into a rest pose and per-frame local joint rotations:
+/// what both BVH and glTF store.
+pub(crate) struct Solved {
+    pub parents: Vec<Option<usize>>,
+    pub children: Vec<Vec<usize>>,
+    /// Rest offset of every joint in its parent's frame (metres; the root's is zero).
+    pub rest: Vec<Vec3>,
+    /// [frame][joint] rotation relative to the parent (the root's: global).
+    pub local: Vec<Vec<Quat>>,
+    /// [frame] root position (metres).
+    pub root: Vec<Vec3>,
+}
+
+pub(crate) fn solve(skel: &Skeleton, frames: &[Vec<Vec3>], fps: f64) -> Result<Solved, ExportError> {
     if frames.is_empty() {
-        return Err("cannot write a BVH with no frames".into());
+        return Err(ExportError::NoFrames);
     }
     if let Some(f) = frames.iter().position(|p| p.len() != skel.num_joints()) {
-        return Err(format!("frame {f} has {} joints, the skeleton {}", frames[f].len(), skel.num_joints()));
+        return Err(ExportError::JointCount { frame: f, got: frames[f].len(), want: skel.num_joints() });
     }
-    if frames.iter().flatten().flatten().any(|v| !v.is_finite()) {
-        return Err("positions contain NaN or infinity".into());
+    if let Some(f) = frames.iter().position(|p| p.iter().flatten().any(|v| !v.is_finite())) {
+        return Err(ExportError::NotFinite { frame: f });
     }
     if !(fps > 0.0 && fps.is_finite()) {
-        return Err(format!("frame rate must be positive, got {fps}"));
+        return Err(ExportError::FrameRate(fps));
     }
     let tree = Tree::new(skel);
     let rest = rest_offsets(skel, &tree, &frames[0]);
+    let local = frames
+        .iter()
+        .map(|p| {
+            let g = global_rotations(skel, &tree, &rest, p);
+            (0..skel.num_joints())
+                .map(|j| match tree.parents[j] {
+                    None => g[j],
+                    Some(q) => qmul(qinv(g[q]), g[j]),
+                })
+                .collect()
+        })
+        .collect();
+    let root = frames.iter().map(|p| p[0]).collect();
+    Ok(Solved { parents: tree.parents, children: tree.children, rest, local, root })
+}
+
+/// Write frames × joints positions (metres, Y up) as BVH text at `fps`.
+pub fn write_bvh(skel: &Skeleton, frames: &[Vec<Vec3>], fps: f64) -> Result<String, ExportError> {
+    let s = solve(skel, frames, fps)?;
+    let tree = Tree { parents: s.parents, children: s.children };
     let u = BVH_UNITS_PER_METRE;
     let mut out = String::from("HIERARCHY\n");
-    write_joint(&mut out, skel, &tree, &rest, 0, 0);
+    write_joint(&mut out, skel, &tree, &s.rest, 0, 0);
     out += &format!("MOTION\nFrames: {}\nFrame Time: {:.6}\n", frames.len(), 1.0 / fps);
     let order = bvh_order(&tree, 0);
-    for p in frames {
-        let g = global_rotations(skel, &tree, &rest, p);
-        let mut vals: Vec<f64> = scale(p[0], u).to_vec();
+    for (root, local) in s.root.iter().zip(&s.local) {
+        let mut vals: Vec<f64> = scale(*root, u).to_vec();
         for &j in &order {
-            let local = match tree.parents[j] {
-                None => g[j],
-                Some(q) => qmul(qinv(g[q]), g[j]),
-            };
-            vals.extend(to_euler_deg(local, EULER_ORDER));
+            vals.extend(to_euler_deg(local[j], EULER_ORDER));
         }
         let line: Vec<String> = vals.iter().map(|v| format!("{v:.5}")).collect();
         out += &line.join(" ");
@@ -181,18 +221,18 @@ fn write_joint(out: &mut String, skel: &Skeleton, tree: &Tree, rest: &[Vec3], j:
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::skeleton::HUMANML3D;
 
-    #[test]
-    fn round_trip_through_a_parser() {
-        // A canonical motion: the reference skeleton, posed by rotations.
+    /// A canonical motion: the reference skeleton posed by rotations (turning
+    /// `turn` radians a frame), so its bones keep their lengths.
+    pub(crate) fn canonical_motion(frames: usize, turn: f64) -> Vec<Vec<Vec3>> {
         let s = &HUMANML3D;
         let off = s.target_offsets();
-        let frames: Vec<Vec<Vec3>> = (0..10)
+        (0..frames)
             .map(|t| {
-                let a = t as f64 * 0.2;
+                let a = t as f64 * turn;
                 let mut q = vec![IDENTITY; 22];
                 q[0] = qyaw(a);
                 q[16] = from_axis_angle([0.0, 0.0, 1.0], 0.3 + a);
@@ -201,7 +241,13 @@ mod tests {
                 let root = vec![[0.1 * t as f64, 0.9, 0.05 * t as f64]];
                 crate::motion::kinematics::forward_kinematics(s, &[q], &root, &off).remove(0)
             })
-            .collect();
+            .collect()
+    }
+
+    #[test]
+    fn round_trip_through_a_parser() {
+        let s = &HUMANML3D;
+        let frames = canonical_motion(10, 0.2);
         let text = write_bvh(s, &frames, 20.0).unwrap();
         let m = super::super::read_bytes(text.as_bytes()).unwrap();
         assert_eq!(m.frames(), 10);

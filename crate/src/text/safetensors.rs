@@ -1,6 +1,7 @@
-//! A minimal safetensors reader and writer, for what burn-store does not do:
-//! checking a file before loading it (clear errors for truncated or corrupt
-//! files), converting float32 to float16, and the caption feature cache.
+//! Safetensors files through the `safetensors` crate: parsing with errors
+//! that say what is wrong (truncated, corrupt, not safetensors at all), and a
+//! writer with a reproducible header for the text encoder's float16 file and
+//! the caption feature cache.
 //!
 //! Layout (<https://github.com/huggingface/safetensors>): an 8-byte little-endian
 //! header length `n`, `n` bytes of JSON `{name: {dtype, shape, data_offsets: [begin, end]},
@@ -8,6 +9,7 @@
 
 use std::collections::BTreeMap;
 
+use safetensors::SafeTensorError;
 use serde_json::{json, Map, Value};
 
 use super::TextError;
@@ -15,6 +17,7 @@ use super::TextError;
 /// One tensor's entry in the header.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TensorInfo {
+    /// The dtype's safetensors name: "F32", "F16", "I32", ...
     pub dtype: String,
     pub shape: Vec<usize>,
     /// Byte range inside the data section.
@@ -34,14 +37,28 @@ fn bad(msg: impl Into<String>) -> TextError {
     TextError::Weights(msg.into())
 }
 
-/// Bytes per element of the dtypes this project meets.
-pub fn dtype_size(dtype: &str) -> Option<usize> {
-    Some(match dtype {
-        "F64" | "I64" | "U64" => 8,
-        "F32" | "I32" | "U32" => 4,
-        "F16" | "BF16" | "I16" | "U16" => 2,
-        "I8" | "U8" | "BOOL" => 1,
-        _ => return None,
+/// The crate's error in this project's words, with the file's size.
+fn describe(e: SafeTensorError, bytes: &[u8]) -> TextError {
+    let claimed = bytes.get(..8).map(|b| u64::from_le_bytes(b.try_into().unwrap()));
+    bad(match e {
+        SafeTensorError::HeaderTooSmall => {
+            format!("not a safetensors file: {} bytes, shorter than its header length", bytes.len())
+        }
+        SafeTensorError::InvalidHeaderLength | SafeTensorError::HeaderTooLarge => format!(
+            "safetensors file is truncated or corrupt: its header claims {} bytes, the file has {}",
+            claimed.unwrap_or(0),
+            bytes.len()
+        ),
+        SafeTensorError::InvalidHeader(e) => format!("safetensors header is not valid JSON (UTF-8: {e})"),
+        SafeTensorError::InvalidHeaderDeserialization(e) | SafeTensorError::JsonError(e) => {
+            format!("safetensors header is not valid JSON: {e}")
+        }
+        SafeTensorError::MetadataIncompleteBuffer => format!(
+            "safetensors file is truncated or has trailing bytes: its tensors do not end where the file's {} bytes do",
+            bytes.len()
+        ),
+        SafeTensorError::InvalidOffset(name) => format!("tensor '{name}': bad data_offsets"),
+        other => format!("safetensors file is corrupt: {other}"),
     })
 }
 
@@ -49,40 +66,17 @@ impl<'a> SafeTensors<'a> {
     /// Parses and validates the header: every tensor's byte range must lie in
     /// the file and match its dtype and shape.
     pub fn parse(bytes: &'a [u8]) -> Result<Self, TextError> {
-        if bytes.len() < 8 {
-            return Err(bad(format!("not a safetensors file: {} bytes, shorter than its header length", bytes.len())));
-        }
-        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap());
-        if n > (bytes.len() - 8) as u64 {
-            return Err(bad(format!(
-                "safetensors file is truncated or corrupt: its header claims {n} bytes, the file has {}",
-                bytes.len()
-            )));
-        }
-        let n = n as usize;
-        let header: Map<String, Value> = serde_json::from_slice(&bytes[8..8 + n])
-            .map_err(|e| bad(format!("safetensors header is not valid JSON: {e}")))?;
-        let data = &bytes[8 + n..];
-        let mut tensors = BTreeMap::new();
-        let mut metadata = BTreeMap::new();
-        for (name, entry) in header {
-            if name == "__metadata__" {
-                for (k, v) in entry.as_object().ok_or_else(|| bad("safetensors __metadata__ is not an object"))? {
-                    metadata.insert(k.clone(), v.as_str().unwrap_or_default().to_string());
-                }
-                continue;
-            }
-            let info = parse_entry(&name, &entry)?;
-            if info.end > data.len() {
-                return Err(bad(format!(
-                    "safetensors file is truncated: tensor '{name}' ends at byte {} of a {}-byte data section",
-                    info.end,
-                    data.len()
-                )));
-            }
-            tensors.insert(name, info);
-        }
-        Ok(SafeTensors { tensors, metadata, data })
+        let (n, header) = safetensors::SafeTensors::read_metadata(bytes).map_err(|e| describe(e, bytes))?;
+        let tensors = header
+            .tensors()
+            .into_iter()
+            .map(|(name, t)| {
+                let (begin, end) = t.data_offsets;
+                (name, TensorInfo { dtype: t.dtype.to_string(), shape: t.shape.clone(), begin, end })
+            })
+            .collect();
+        let metadata = header.metadata().clone().unwrap_or_default().into_iter().collect();
+        Ok(SafeTensors { tensors, metadata, data: &bytes[8 + n..] })
     }
 
     /// The raw bytes of a tensor.
@@ -96,23 +90,6 @@ impl<'a> SafeTensors<'a> {
     }
 }
 
-fn parse_entry(name: &str, entry: &Value) -> Result<TensorInfo, TextError> {
-    let field = |k: &str| entry.get(k).ok_or_else(|| bad(format!("tensor '{name}': header has no '{k}'")));
-    let dtype = field("dtype")?.as_str().unwrap_or_default().to_string();
-    let size = dtype_size(&dtype).ok_or_else(|| bad(format!("tensor '{name}': unsupported dtype '{dtype}'")))?;
-    let nums =
-        |v: &Value| -> Option<Vec<usize>> { v.as_array()?.iter().map(|x| x.as_u64().map(|x| x as usize)).collect() };
-    let shape = nums(field("shape")?).ok_or_else(|| bad(format!("tensor '{name}': bad shape")))?;
-    let offsets = nums(field("data_offsets")?).filter(|o| o.len() == 2 && o[0] <= o[1]);
-    let offsets = offsets.ok_or_else(|| bad(format!("tensor '{name}': bad data_offsets")))?;
-    let (begin, end) = (offsets[0], offsets[1]);
-    let count = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
-    if count.and_then(|c| c.checked_mul(size)) != Some(end - begin) {
-        return Err(bad(format!("tensor '{name}': {dtype} {shape:?} does not fill its {} bytes", end - begin)));
-    }
-    Ok(TensorInfo { dtype, shape, begin, end })
-}
-
 /// A tensor to write: name, dtype, shape, little-endian bytes.
 pub struct TensorOut<'a> {
     pub name: String,
@@ -123,6 +100,9 @@ pub struct TensorOut<'a> {
 
 /// Serialises tensors (in the given order) and string metadata. The header is
 /// padded with spaces to a multiple of 8 bytes so the data stays aligned.
+/// Written here rather than by `safetensors::serialize`, whose metadata is a
+/// `HashMap`: its entries come out in a random order, and the same tensors
+/// must give the same bytes (the manifests hold their SHA-256).
 pub fn write(tensors: &[TensorOut<'_>], metadata: &BTreeMap<String, String>) -> Vec<u8> {
     let mut header = Map::new();
     if !metadata.is_empty() {
@@ -160,7 +140,8 @@ mod tests {
     fn write_then_parse_round_trips() {
         let a: Vec<u8> = [1.0f32, 2.0, 3.0].iter().flat_map(|x| x.to_le_bytes()).collect();
         let meta = BTreeMap::from([("k".to_string(), "v".to_string())]);
-        let bytes = write(&[TensorOut { name: "a".into(), dtype: "F32", shape: vec![3], data: a.into() }], &meta);
+        let bytes =
+            write(&[TensorOut { name: "a".into(), dtype: "F32", shape: vec![3], data: a.clone().into() }], &meta);
         let st = SafeTensors::parse(&bytes).unwrap();
         assert_eq!(st.metadata["k"], "v");
         assert_eq!(f32s(st.bytes("a").unwrap()), vec![1.0, 2.0, 3.0]);
@@ -173,5 +154,13 @@ mod tests {
         let mut garbled = bytes.clone();
         garbled[8] = b'#';
         assert!(SafeTensors::parse(&garbled).unwrap_err().to_string().contains("JSON"));
+        // A shape that does not fill the tensor's bytes, and trailing bytes.
+        let wrong =
+            write(&[TensorOut { name: "a".into(), dtype: "F32", shape: vec![2], data: a.clone().into() }], &meta);
+        let e = SafeTensors::parse(&wrong).unwrap_err().to_string();
+        assert!(e.contains("corrupt"), "{e}");
+        let mut longer = bytes.clone();
+        longer.push(0);
+        assert!(SafeTensors::parse(&longer).unwrap_err().to_string().contains("trailing"));
     }
 }

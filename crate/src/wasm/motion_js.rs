@@ -112,7 +112,16 @@ pub fn motion_from_js(o: &JsValue) -> Result<Motion, JsValue> {
 #[wasm_bindgen(js_name = toBvh)]
 pub fn to_bvh(#[wasm_bindgen(unchecked_param_type = "Motion")] motion: &JsValue) -> Result<String, JsValue> {
     let m = motion_from_js(motion)?;
-    crate::bvh::write_bvh(&crate::HUMANML3D, &m.poses(), m.fps).map_err(js_error)
+    crate::bvh::write_bvh(&crate::HUMANML3D, &m.poses(), m.fps).map_err(|e| js_error(e.to_string()))
+}
+
+/// The motion as binary glTF (`.glb`): the skeleton as a skin, the motion as
+/// an animation and a stick figure bound to it (Blender, Unity, three.js).
+#[wasm_bindgen(js_name = toGlb)]
+pub fn to_glb(#[wasm_bindgen(unchecked_param_type = "Motion")] motion: &JsValue) -> Result<Uint8Array, JsValue> {
+    let m = motion_from_js(motion)?;
+    let bytes = crate::bvh::write_glb(&crate::HUMANML3D, &m.poses(), m.fps).map_err(|e| js_error(e.to_string()))?;
+    Ok(Uint8Array::from(bytes.as_slice()))
 }
 
 /// The motion as JSON: fps, frames, joints (frames × 22 × [x, y, z]) and the attention maps.

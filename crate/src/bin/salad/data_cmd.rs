@@ -125,7 +125,7 @@ pub struct ExportArgs {
 
 pub fn export_bvh(a: ExportArgs) -> Result<(), String> {
     let joints = load_joints(&a.dataset, &a.clip)?;
-    let text = salad::bvh::write_bvh(&HUMANML3D, &joints, 20.0)?;
+    let text = salad::bvh::write_bvh(&HUMANML3D, &joints, 20.0).map_err(|e| e.to_string())?;
     std::fs::write(&a.out, text).map_err(|e| format!("{}: {e}", a.out.display()))?;
     println!("wrote {} ({} frames)", a.out.display(), joints.len());
     Ok(())

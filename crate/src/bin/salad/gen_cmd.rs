@@ -139,7 +139,7 @@ pub struct GenArgs {
     /// Keep the decoded motion as it is: no foot lock (planted feet may slide).
     #[arg(long)]
     pub no_foot_lock: bool,
-    /// Output file: .json (joints and attention), .bvh, .npy (HumanML3D features) or .png (a stick-figure strip).
+    /// Output file: .json (joints and attention), .bvh, .glb (glTF: skin, animation, stick figure), .npy (HumanML3D features) or .png (a stick-figure strip).
     #[arg(long, short)]
     pub out: PathBuf,
 }
@@ -164,12 +164,19 @@ fn bar(steps: usize) -> ProgressBar {
     b
 }
 
-/// Write a motion as JSON, BVH or .npy, by the file's extension.
+/// Write a motion as JSON, BVH, glTF (.glb), .npy or a PNG strip, by the file's extension.
 pub fn write_motion(path: &Path, m: &Motion) -> Result<(), String> {
     let io = |e: std::io::Error| format!("{}: {e}", path.display());
     match path.extension().and_then(|e| e.to_str()) {
         Some("json") => std::fs::write(path, salad::pipeline::motion_json(m)).map_err(io),
-        Some("bvh") => std::fs::write(path, salad::bvh::write_bvh(&HUMANML3D, &m.poses(), m.fps)?).map_err(io),
+        Some("bvh") => {
+            std::fs::write(path, salad::bvh::write_bvh(&HUMANML3D, &m.poses(), m.fps).map_err(|e| e.to_string())?)
+                .map_err(io)
+        }
+        Some("glb") => {
+            std::fs::write(path, salad::bvh::write_glb(&HUMANML3D, &m.poses(), m.fps).map_err(|e| e.to_string())?)
+                .map_err(io)
+        }
         Some("npy") => Ok(npy::write(path, &[m.frames, 263], &m.features)?),
         Some("png") => {
             let poses = m.poses();
@@ -179,9 +186,10 @@ pub fn write_motion(path: &Path, m: &Motion) -> Result<(), String> {
             };
             save_strip(path, &[row], &HUMANML3D, &StripOptions::default())
         }
-        _ => {
-            Err(format!("{}: the output must end in .json, .bvh, .npy or .png (a stick-figure strip)", path.display()))
-        }
+        _ => Err(format!(
+            "{}: the output must end in .json, .bvh, .glb (glTF), .npy or .png (a stick-figure strip)",
+            path.display()
+        )),
     }
 }
 
