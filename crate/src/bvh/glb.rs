@@ -22,17 +22,17 @@ pub fn write_glb(skel: &Skeleton, frames: &[Vec<Vec3>], fps: f64) -> Result<Vec<
 
     // The bind pose: rest offsets under the first frame's root position.
     let mut bind = vec![[0.0; 3]; n];
-    for j in 0..n {
-        bind[j] = match s.parents[j] {
+    for j in s.tree.parent_first() {
+        bind[j] = match s.tree.parents[j] {
             None => s.root[0],
             Some(p) => add(bind[p], s.rest[j]),
         };
     }
     for j in 0..n {
-        let children: Vec<_> = s.children[j].iter().map(|&c| json::Index::new(c as u32)).collect();
+        let children: Vec<_> = s.tree.children[j].iter().map(|&c| json::Index::new(c as u32)).collect();
         b.root.push(json::Node {
             name: Some(skel.joint_names[j].to_string()),
-            translation: Some(f32x3(if s.parents[j].is_none() { s.root[0] } else { s.rest[j] })),
+            translation: Some(f32x3(if s.tree.parents[j].is_none() { s.root[0] } else { s.rest[j] })),
             children: (!children.is_empty()).then_some(children),
             ..Default::default()
         });
@@ -57,7 +57,7 @@ pub fn write_glb(skel: &Skeleton, frames: &[Vec<Vec3>], fps: f64) -> Result<Vec<
         skeleton: Some(json::Index::new(0)),
     });
 
-    let mesh = stick_figure(&mut b, &s.parents, &bind);
+    let mesh = stick_figure(&mut b, &s.tree.parents, &bind);
     let mesh_node =
         b.root.push(json::Node { name: Some("body".into()), mesh: Some(mesh), skin: Some(skin), ..Default::default() });
     b.root.push(json::Scene {

@@ -18,9 +18,9 @@ pub const BVH_UNITS_PER_METRE: f64 = 100.0;
 const EULER_ORDER: [usize; 3] = [2, 1, 0];
 const CHANNEL_NAMES: [&str; 3] = ["Xrotation", "Yrotation", "Zrotation"];
 
-struct Tree {
-    parents: Vec<Option<usize>>,
-    children: Vec<Vec<usize>>,
+pub(crate) struct Tree {
+    pub parents: Vec<Option<usize>>,
+    pub children: Vec<Vec<usize>>,
 }
 
 impl Tree {
@@ -33,6 +33,13 @@ impl Tree {
             }
         }
         Tree { parents, children }
+    }
+
+    /// Every joint after its parent (HumanML3D's order already is; other skeletons need not be).
+    pub fn parent_first(&self) -> Vec<usize> {
+        let mut order: Vec<usize> = (0..self.parents.len()).collect();
+        order.sort_by_key(|&j| depth(&self.parents, j));
+        order
     }
 
     /// For a branching joint: the child continuing the spine (the one whose
@@ -80,10 +87,7 @@ fn rest_offsets(skel: &Skeleton, tree: &Tree, first: &[Vec3]) -> Vec<Vec3> {
 /// Global rotation of every joint in one frame.
 fn global_rotations(skel: &Skeleton, tree: &Tree, rest: &[Vec3], p: &[Vec3]) -> Vec<Quat> {
     let mut g = vec![IDENTITY; skel.num_joints()];
-    // Parents precede children in the HumanML3D order, but walk the chains to be safe.
-    let mut order: Vec<usize> = (0..skel.num_joints()).collect();
-    order.sort_by_key(|&j| depth(&tree.parents, j));
-    for j in order {
+    for j in tree.parent_first() {
         let kids = &tree.children[j];
         g[j] = match kids.len() {
             0 => tree.parents[j].map(|q| g[q]).unwrap_or(IDENTITY),
@@ -124,8 +128,7 @@ pub enum ExportError {
 /// A motion solved into a rest pose and per-frame local joint rotations:
 /// what both BVH and glTF store.
 pub(crate) struct Solved {
-    pub parents: Vec<Option<usize>>,
-    pub children: Vec<Vec<usize>>,
+    pub tree: Tree,
     /// Rest offset of every joint in its parent's frame (metres; the root's is zero).
     pub rest: Vec<Vec3>,
     /// [frame][joint] rotation relative to the parent (the root's: global).
@@ -162,18 +165,18 @@ pub(crate) fn solve(skel: &Skeleton, frames: &[Vec<Vec3>], fps: f64) -> Result<S
         })
         .collect();
     let root = frames.iter().map(|p| p[0]).collect();
-    Ok(Solved { parents: tree.parents, children: tree.children, rest, local, root })
+    Ok(Solved { tree, rest, local, root })
 }
 
 /// Write frames × joints positions (metres, Y up) as BVH text at `fps`.
 pub fn write_bvh(skel: &Skeleton, frames: &[Vec<Vec3>], fps: f64) -> Result<String, ExportError> {
     let s = solve(skel, frames, fps)?;
-    let tree = Tree { parents: s.parents, children: s.children };
+    let tree = &s.tree;
     let u = BVH_UNITS_PER_METRE;
     let mut out = String::from("HIERARCHY\n");
-    write_joint(&mut out, skel, &tree, &s.rest, 0, 0);
+    write_joint(&mut out, skel, tree, &s.rest, 0, 0);
     out += &format!("MOTION\nFrames: {}\nFrame Time: {:.6}\n", frames.len(), 1.0 / fps);
-    let order = bvh_order(&tree, 0);
+    let order = bvh_order(tree, 0);
     for (root, local) in s.root.iter().zip(&s.local) {
         let mut vals: Vec<f64> = scale(*root, u).to_vec();
         for &j in &order {

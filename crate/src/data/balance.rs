@@ -82,6 +82,21 @@ pub fn balance_weights(
         .collect()
 }
 
+/// Running sums of non-negative weights.
+pub(crate) fn running_sums(w: impl Iterator<Item = f64>) -> Vec<f64> {
+    w.scan(0.0, |acc, x| {
+        *acc += x.max(0.0);
+        Some(*acc)
+    })
+    .collect()
+}
+
+/// The index drawn by a uniform point `u` in [0, 1) over running sums.
+pub(crate) fn first_past(sums: &[f64], u: f64) -> usize {
+    let r = u * sums.last().copied().unwrap_or(0.0);
+    sums.partition_point(|&s| s <= r).min(sums.len().saturating_sub(1))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,6 +1,7 @@
 //! Training data of the denoiser: each clip's VAE posterior (computed once)
 //! and its captions, batched with padding and masks.
 
+use crate::data::balance::{first_past, running_sums};
 use crate::data::loader::Clip;
 use crate::motion::normalize::Normalizer;
 use crate::text::cache::FeatureCache;
@@ -125,21 +126,6 @@ pub struct LengthBuckets {
     /// totals; both empty when all weights are equal.
     cumulative: Vec<Vec<f64>>,
     bucket_sums: Vec<f64>,
-}
-
-/// Running sums of non-negative weights.
-fn running_sums(w: impl Iterator<Item = f64>) -> Vec<f64> {
-    w.scan(0.0, |acc, x| {
-        *acc += x.max(0.0);
-        Some(*acc)
-    })
-    .collect()
-}
-
-/// The index drawn by a uniform point `u` in [0, 1) over running sums.
-fn first_past(sums: &[f64], u: f64) -> usize {
-    let r = u * sums.last().copied().unwrap_or(0.0);
-    sums.partition_point(|&s| s <= r).min(sums.len().saturating_sub(1))
 }
 
 impl LengthBuckets {

@@ -161,17 +161,9 @@ impl<'a> WindowSampler<'a> {
             return Err(format!("{} clip weights for {} clips", weights.len(), clips.len()));
         }
         let (mut s, skipped) = Self::new(clips, window);
-        let mut acc = 0.0;
-        let sums: Vec<f64> = clips
-            .iter()
-            .zip(weights)
-            .filter(|(c, _)| c.frames() >= window)
-            .map(|(_, &w)| {
-                acc += w.max(0.0);
-                acc
-            })
-            .collect();
-        if acc <= 0.0 {
+        let kept = clips.iter().zip(weights).filter(|(c, _)| c.frames() >= window).map(|(_, &w)| w);
+        let sums = crate::data::balance::running_sums(kept);
+        if sums.last().is_none_or(|&t| t <= 0.0) {
             return Err("every clip weight is zero".into());
         }
         s.weights = Some(sums);
@@ -194,8 +186,7 @@ impl<'a> WindowSampler<'a> {
                     (i, k - self.cum[i])
                 }
                 Some(sums) => {
-                    let r = rng.random::<f64>() * sums.last().copied().unwrap_or(0.0);
-                    let i = sums.partition_point(|&c| c <= r).min(sums.len() - 1);
+                    let i = crate::data::balance::first_past(sums, rng.random::<f64>());
                     (i, rng.random_range(0..=self.clips[i].frames() - self.window))
                 }
             };
