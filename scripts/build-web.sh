@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Builds the browser product:
-#   web/pkg     the wasm module for the page (wasm-pack --target web)
-#   target/npm  the npm package (wasm-pack --target bundler, package.json, types, README)
+#   web/pkg     the wasm module (wasm-pack --target web) with salad-web/worker's two files
+#   target/npm  the npm package: the same module, its entries (index.js for browsers and
+#               bundlers, node.mjs for Node), types, package.json with an exports map, README
+#   web/shell.js the files the page's service worker (web/sw.js) keeps, and their version
 #   web/model   the model bundle served beside the page: the shipped weights
 #               (weights/, half precision) with the text encoder, or a copy of
 #               $SALAD_MODEL if set (e.g. build/model-random); never committed
@@ -12,18 +14,37 @@ cd "$(dirname "$0")/.."
 profile=${SALAD_WASM_PROFILE:---release}
 command -v wasm-pack >/dev/null || { echo "wasm-pack is missing: bash scripts/install-tools.sh" >&2; exit 1; }
 
-echo "== wasm for the page ($profile)"
+echo "== wasm ($profile)"
 wasm-pack build crate "$profile" --mode no-install --target web --out-dir ../web/pkg --out-name salad -- --no-default-features
 rm -f web/pkg/.gitignore web/pkg/package.json web/pkg/README.md
+cp web/npm/worker.js web/npm/worker-client.js web/npm/worker-client.d.ts web/pkg/
 
-echo "== npm package (bundler target)"
-wasm-pack build crate "$profile" --mode no-install --target bundler --out-dir ../target/npm --out-name salad -- --no-default-features
+# The package is the page's module plus its entries. The web target's glue finds
+# salad_bg.wasm with new URL(…, import.meta.url), which Vite, webpack 5 and
+# Parcel follow; Node reads the file from disk (node.mjs).
+echo "== npm package -> target/npm"
+rm -rf target/npm
+mkdir -p target/npm
+cp -r web/pkg/. target/npm/
+cp web/npm/README.md web/npm/index.js web/npm/index.d.ts web/npm/node.mjs target/npm/
 node -e '
-const fs = require("fs"); const p = "target/npm/package.json"; const j = JSON.parse(fs.readFileSync(p));
-j.name = "salad-web"; j.description = "SALAD text-to-motion generation and editing in the browser (WebGPU or CPU), in Rust/WebAssembly";
-j.sideEffects = ["./salad.js", "./snippets/*"]; j.type = "module";
-fs.writeFileSync(p, JSON.stringify(j, null, 2) + "\n");'
-cp web/npm/README.md target/npm/README.md
+const fs = require("fs");
+const version = /^version = "(.*)"/m.exec(fs.readFileSync("crate/Cargo.toml", "utf8"))[1];
+const files = fs.readdirSync("target/npm").filter((f) => !["README.md", "package.json"].includes(f)).sort();
+const j = {
+  name: "salad-web", version, type: "module",
+  description: "SALAD text-to-motion generation and editing in the browser (WebGPU or CPU), in Rust/WebAssembly",
+  license: "MIT OR Apache-2.0",
+  exports: {
+    ".": { types: "./index.d.ts", node: "./node.mjs", default: "./index.js" },
+    "./worker": { types: "./worker-client.d.ts", default: "./worker-client.js" },
+    "./package.json": "./package.json",
+  },
+  types: "./index.d.ts",
+  files: files.map((f) => fs.statSync("target/npm/" + f).isDirectory() ? f + "/" : f),
+  sideEffects: ["./index.js", "./node.mjs", "./salad.js", "./snippets/*"],
+};
+fs.writeFileSync("target/npm/package.json", JSON.stringify(j, null, 2) + "\n");'
 
 if [ -n "${SALAD_MODEL:-}" ]; then
   echo "== model bundle -> web/model (a copy of $SALAD_MODEL)"
@@ -37,5 +58,14 @@ else
   rm -rf web/model
   cargo run --release -q -p salad -- bundle --out web/model --description "$(head -1 weights/DESCRIPTION)"
 fi
+echo "== web/shell.js (what the service worker keeps, and its version)"
+node -e '
+const fs = require("fs"), path = require("path"), crypto = require("crypto");
+const walk = (d) => fs.readdirSync(d, { withFileTypes: true }).flatMap((e) => e.isDirectory() ? walk(path.join(d, e.name)) : [path.join(d, e.name)]);
+const files = ["index.html", "app.js", "style.css", ...walk("web/pkg").map((f) => path.relative("web", f)).filter((f) => !f.endsWith(".d.ts")).sort()];
+const h = crypto.createHash("sha256");
+for (const f of files) { h.update(f + "\0"); h.update(fs.readFileSync(path.join("web", f))); }
+const shell = { version: h.digest("hex").slice(0, 16), files: ["./", ...files.filter((f) => f !== "index.html")] };
+fs.writeFileSync("web/shell.js", "// Written by scripts/build-web.sh: the files web/sw.js keeps, and their version.\nself.SHELL = " + JSON.stringify(shell, null, 1) + ";\n");'
 ls -la web/pkg web/model | sed 's/^/  /'
 echo "serve: python3 -m http.server -d web 8080"

@@ -556,3 +556,38 @@ fn reflecting_mirrors_the_joints_exactly() {
     let empty = salad::pipeline::Motion { features: vec![], ..a.clone() };
     assert!(m.reflect(&empty).is_err());
 }
+
+fn values<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
+    t.into_data().convert::<f32>().try_into_vec::<f32>().unwrap()
+}
+
+/// The browser's two-worker guidance: the unconditional branch computed apart
+/// (`unconditional_velocity`) and handed to `step_with_unconditional` gives the
+/// batched job's latents and attention, rows of different lengths included.
+#[test]
+fn the_unconditional_branch_apart_gives_the_batched_steps() {
+    use salad::pipeline::Job;
+    let m = model();
+    let rs = [req("a person walks forward"), GenerateRequest { frames: 48, seed: 3, ..req("a person jumps") }];
+    let mut batched = m.start_generate_batch(&rs).unwrap();
+    let mut apart = m.start_generate_batch(&rs).unwrap();
+    let cond = m.unconditional(apart.pending().unwrap().2).unwrap();
+    while batched.done() < batched.total() {
+        batched.step(m);
+        let (z, t, _) = apart.pending().unwrap();
+        let vu = m.unconditional_velocity(z, t, &cond).unwrap();
+        apart.step_with_unconditional(m, vu).unwrap();
+    }
+    assert!(apart.pending().is_none() && apart.done() == 4);
+    for (a, b) in batched.latents().into_iter().zip(apart.latents()) {
+        assert!(max_diff(&values(a.z), &values(b.z)) < 1e-5, "latents");
+        assert!(max_diff(&values(a.heat), &values(b.heat)) < 1e-5, "attention");
+    }
+    // Shapes that do not fit are errors, not panics.
+    let mut one = m.start_generate(&req("a person walks")).unwrap();
+    let (z, t, _) = one.pending().unwrap();
+    let wrong = burn::tensor::Tensor::<4>::zeros([1, 3, 7, 4], &z.device());
+    assert!(matches!(one.step_with_unconditional(m, wrong.clone()), Err(SaladError::Argument(_))));
+    assert!(matches!(m.unconditional_velocity(wrong, t, &cond), Err(SaladError::Argument(_))));
+    assert!(matches!(m.unconditional_velocity(z, t, &cond), Err(SaladError::Argument(_))), "one row against two");
+}

@@ -2,8 +2,8 @@
 # The project's test command (see README): rustfmt and clippy, native unit and integration tests,
 # then the browser tests (wasm in headless Chromium on the CPU and WebGPU
 # backends). SALAD_BROWSER=0 skips the browser tests (scripts/install-tools.sh
-# installs their tools unless it is 0 too); then the npm package's Node smoke
-# test and the page's end-to-end test (SALAD_PAGE_TESTS=0 skips those two).
+# installs their tools unless it is 0 too); then the npm package's tests and the
+# page's end-to-end tests (SALAD_PAGE_TESTS=0 skips those).
 # SALAD_BENCH=1 adds the browser benchmark.
 # Every runner must report executed tests; one that runs none fails the script.
 set -euo pipefail
@@ -33,6 +33,9 @@ if [ "${SALAD_BROWSER:-1}" = 0 ]; then
   exit 0
 fi
 
+echo "== lints of the browser build (wasm32: the wasm API and the renderer)"
+cargo clippy -p salad --lib --target wasm32-unknown-unknown --no-default-features -- -D warnings
+
 echo "== browser tests (wasm-bindgen-test in headless Chromium, CPU and WebGPU)"
 port=8089
 python3 tests/browser/serve.py $port . &
@@ -56,21 +59,26 @@ fi
 echo "== page and npm package (dev build, untrained bundle)"
 SALAD_WASM_PROFILE=--dev SALAD_MODEL=build/model-random bash scripts/build-web.sh
 
-# playwright-core, the Khronos glTF Validator and three.js (tests/browser/package.json).
-[ -d tests/browser/node_modules/three ] || npm ci --prefix tests/browser --no-audit --no-fund
+# playwright-core, axe-core, the Khronos glTF Validator and three.js (tests/browser/package.json).
+for p in playwright-core axe-core gltf-validator three; do
+  [ -d "tests/browser/node_modules/$p" ] || { npm ci --prefix tests/browser --no-audit --no-fund; break; }
+done
 
-echo "== npm package tests (Node $(node --version), bundler target)"
-node --experimental-wasm-modules --test tests/npm/ 2>&1 | tee /tmp/salad-npm-tests.log
-need "$(count /tmp/salad-npm-tests.log '^# pass [0-9]+')" 2 "npm package tests"
+# In Node through the exports map (no flags), the types under tsc, a Vite build in Chromium.
+echo "== npm package tests (Node $(node --version))"
+node --test tests/npm/ 2>&1 | tee /tmp/salad-npm-tests.log
+need "$(count /tmp/salad-npm-tests.log '^# pass [0-9]+')" 5 "npm package tests"
 
-echo "== page end-to-end test (playwright-core, /usr/bin/chromium)"
+# The page: generate, edit, downloads, axe-core, keyboard, phone width, the page fixes,
+# offline from the caches and a new bundle replacing the cached one.
+echo "== page end-to-end tests (playwright-core, /usr/bin/chromium)"
 node --test tests/browser/e2e.test.mjs 2>&1 | tee /tmp/salad-e2e-tests.log
-need "$(count /tmp/salad-e2e-tests.log '^# pass [0-9]+')" 1 "page test"
-echo "screenshot: target/e2e/page.png"
+need "$(count /tmp/salad-e2e-tests.log '^# pass [0-9]+')" 7 "page tests"
+echo "screenshots: target/e2e/page.png, target/e2e/page-390.png"
 
 if [ "${SALAD_BENCH:-0}" = 1 ]; then
   echo "== benchmark (release build of the page)"
   bash scripts/build-web.sh
-  node tests/browser/bench.mjs cpu webgpu | tee target/e2e/bench.json
+  node tests/browser/bench.mjs cpu=web cpu-one-worker=web?workers=1 webgpu=web?backend=webgpu | tee target/e2e/bench.json
 fi
 echo "all suites passed"

@@ -1,21 +1,39 @@
 // The page: controls, the worker that runs the model, two three-d views played in sync,
 // the cross-attention heat map linked to the playhead, downloads and share links.
 import init, { Renderer, toBvh, toGlb, toJson } from "./pkg/salad.js";
+import { WorkerGenerator } from "./pkg/worker-client.js";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
-const state = { source: null, edited: null, playing: true, t: 0, speed: 1, last: performance.now(), dirty: true, busy: false, ready: false, nextId: 1, pending: new Map() };
+const state = { source: null, edited: null, shown: null, abort: null, playing: true, t: 0, speed: 1, last: performance.now(), dirty: true, busy: false, ready: false };
 
-// ---- settings <-> URL
+// ---- settings <-> URL (the share link): the shown motion's request, and its edit if any
 const fields = { prompt: "prompt", seconds: "seconds", steps: "steps", guidance: "guidance", seed: "seed" };
+const editFields = { word_swap: { target: "swapTarget", tau: "swapTau" }, refine: { target: "refineTarget" }, reweight: { word: "reweightWord", scale: "reweightScale" }, mirror: { mode: "mirrorMode" } };
 for (const [k, id] of Object.entries(fields)) if (params.has(k)) $(id).value = params.get(k);
 if (params.get("seed") === "random") { $("randomSeed").checked = true; }
 if (params.get("footLock") === "0") { $("footLock").checked = false; }
-function settingsToUrl() {
+if (editFields[params.get("edit")]) {
+  $("editKind").value = params.get("edit");
+  for (const [k, id] of Object.entries(editFields[params.get("edit")])) {
+    if (!params.has(k)) continue;
+    // The word list is filled once the model can split the prompt (updateWords).
+    if (id === "reweightWord") $(id).add(new Option(params.get(k), params.get(k)));
+    $(id).value = params.get(k);
+  }
+}
+function settingsToUrl(req, edit) {
   const p = new URLSearchParams();
-  for (const [k, id] of Object.entries(fields)) p.set(k, $(id).value);
-  if (!$("footLock").checked) p.set("footLock", "0");
-  for (const k of ["backend", "cpu"]) if (params.has(k)) p.set(k, params.get(k));
+  p.set("prompt", req.prompt);
+  p.set("seconds", String(req.frames / 20));
+  for (const k of ["steps", "guidance", "seed"]) p.set(k, String(req[k]));
+  if (!req.foot_lock) p.set("footLock", "0");
+  if (edit) {
+    p.set("edit", edit.kind);
+    const named = { word_swap: { target: edit.target, tau: edit.source_fraction }, refine: { target: edit.target }, reweight: { word: edit.word, scale: edit.scale }, mirror: { mode: edit.mode } }[edit.kind];
+    for (const [k, v] of Object.entries(named)) p.set(k, String(v));
+  }
+  for (const k of ["backend", "cpu", "sw", "workers"]) if (params.has(k)) p.set(k, params.get(k));
   history.replaceState(null, "", "?" + p.toString());
 }
 
@@ -34,47 +52,42 @@ function explain(e) {
   return m.charAt(0).toUpperCase() + m.slice(1) + ".";
 }
 
-// ---- the worker
-const worker = new Worker(new URL("./worker.js", import.meta.url), { type: "module" });
-function call(type, request) {
-  const id = state.nextId++;
-  return new Promise((resolve, reject) => {
-    state.pending.set(id, { resolve, reject });
-    worker.postMessage({ type, id, request });
-  });
-}
-worker.onmessage = (ev) => {
-  const m = ev.data;
-  if (m.type === "progress") {
+// ---- the model, in a Web Worker (salad-web/worker's WorkerGenerator), so the page never freezes
+let generator = null;
+async function load() {
+  const onProgress = (m) => {
     if (m.phase === "download") {
       $("progress").value = m.total ? m.loaded / m.total : 0;
-      status(`Downloading the model: ${(m.loaded / 1e6).toFixed(1)} of ${(m.total / 1e6).toFixed(1)} MB (${m.file})`);
+      const mb = `${(m.loaded / 1e6).toFixed(1)} of ${(m.total / 1e6).toFixed(1)} MB`;
+      status(m.cached ? `Reading the model from this browser's cache: ${mb}` : `Downloading the model: ${mb}`);
     } else if (m.phase === "build") {
       status("Preparing the model…");
-    } else if (m.phase === "sampling") {
-      $("progress").value = m.done / m.total;
-      status(`Denoising: step ${m.done} of ${m.total}`);
     }
-  } else if (m.type === "ready") {
-    state.ready = true;
-    $("backend").textContent = `backend: ${m.backend} — ${m.reason}`;
-    $("backend").dataset.backend = m.backend;
-    status("Ready. Type a prompt and press Generate.");
-    $("progress").value = 0;
-    setBusy(false);
-    if (params.has("prompt")) generate();
-  } else if (m.type === "error" && m.id === undefined) {
-    status(explain(m), true);
+  };
+  try {
+    // ?workers=1 keeps generation on one worker (two on the CPU backend by default).
+    const workers = params.has("workers") ? { workers: Number(params.get("workers")) } : {};
+    generator = await WorkerGenerator.fromUrl("model/", { backend: params.get("backend") || "auto", cpu: params.get("cpu") || "ndarray", onProgress, ...workers });
+  } catch (e) {
+    status(explain(e), true);
     $("backend").textContent = "the model did not load";
-  } else {
-    const p = state.pending.get(m.id);
-    if (!p) return;
-    state.pending.delete(m.id);
-    if (m.type === "error") p.reject(Object.assign(new Error(m.message), { name: m.name }));
-    else p.resolve(m);
+    return;
   }
-};
-worker.onerror = (e) => status("The model worker failed to start: " + (e.message || "unknown error") + ". This browser may not support module workers.", true);
+  state.ready = true;
+  $("backend").textContent = `backend: ${generator.backend} — ${generator.backendReason}`;
+  $("backend").dataset.backend = generator.backend;
+  status("Ready. Type a prompt and press Generate.");
+  $("progress").value = 0;
+  setBusy(false);
+  if (params.has("prompt") && editFields[params.get("edit")]) edit();
+  else if (params.has("prompt")) generate();
+}
+
+// Progress and cancelling of one run: the Cancel button aborts its signal.
+function runOptions() {
+  state.abort = new AbortController();
+  return { signal: state.abort.signal, onProgress: (done, total) => { $("progress").value = done / total; status(`Denoising: step ${done} of ${total}`); } };
+}
 
 // ---- views
 let views = [];
@@ -92,6 +105,15 @@ async function setupViews() {
       const dx = e.clientX - drag[0], dy = e.clientY - drag[1];
       drag = [e.clientX, e.clientY];
       for (const v of views) v.r && v.r.orbit(-dx * 0.01, dy * 0.01);
+      state.dirty = true;
+    });
+    // Arrow keys turn the camera, + and − zoom: the view works without a pointer.
+    canvas.addEventListener("keydown", (e) => {
+      const turn = { ArrowLeft: [0.1, 0], ArrowRight: [-0.1, 0], ArrowUp: [0, -0.1], ArrowDown: [0, 0.1] }[e.key];
+      const zoom = { "+": -1, "=": -1, "-": 1, "_": 1 }[e.key];
+      if (!turn && !zoom) return;
+      e.preventDefault();
+      for (const v of views) if (v.r) turn ? v.r.orbit(turn[0], turn[1]) : v.r.zoom(zoom);
       state.dirty = true;
     });
     canvas.addEventListener("wheel", (e) => { e.preventDefault(); for (const v of views) v.r && v.r.zoom(Math.sign(e.deltaY)); state.dirty = true; }, { passive: false });
@@ -119,7 +141,10 @@ function frame(now) {
   const dt = (now - state.last) / 1000;
   state.last = now;
   const n = frames();
-  if (n && state.playing) {
+  // While the model runs on the CPU, the view holds still: software WebGL would
+  // take a core from the model's two workers.
+  const held = state.busy && $("backend").dataset.backend === "cpu";
+  if (n && state.playing && !held) {
     state.t = (state.t + dt * 20 * state.speed) % n;
     $("scrub").value = state.t;
     state.dirty = true;
@@ -138,7 +163,9 @@ function frame(now) {
   requestAnimationFrame(frame);
 }
 
-// The heat map of Figure 3: rows are body parts, columns latent frames, for one word.
+// The heat map of Figure 3: rows are body parts, columns latent frames (4 motion
+// frames each), for one word; the time axis in seconds underneath, the colour
+// scale in the legend beside it (0 to this word's largest weight).
 function drawHeat(v) {
   const m = v.motion, c = v.heat;
   if (!m) return;
@@ -148,11 +175,12 @@ function drawHeat(v) {
   const W = Math.round(c.clientWidth * dpr), H = Math.round(c.clientHeight * dpr);
   if (c.width !== W || c.height !== H) { c.width = W; c.height = H; }
   const g = c.getContext("2d");
-  const labelW = 70 * dpr;
+  const labelW = 70 * dpr, axisH = 14 * dpr, rowsH = H - axisH;
   g.clearRect(0, 0, W, H);
   let max = 1e-12;
   for (let p = 0; p < P; p++) for (let t = 0; t < T; t++) max = Math.max(max, a.data[(p * T + t) * w + wi]);
-  const cw = (W - labelW) / T, ch = H / P;
+  const cw = (W - labelW) / T, ch = rowsH / P;
+  g.font = `${10 * dpr}px system-ui`;
   for (let p = 0; p < P; p++) {
     for (let t = 0; t < T; t++) {
       const x = a.data[(p * T + t) * w + wi] / max;
@@ -160,12 +188,29 @@ function drawHeat(v) {
       g.fillRect(labelW + t * cw, p * ch, Math.ceil(cw), Math.ceil(ch));
     }
     g.fillStyle = "#333";
-    g.font = `${10 * dpr}px system-ui`;
     g.fillText(a.parts[p], 2, p * ch + ch * 0.7);
+  }
+  // Seconds: a latent frame is 4 motion frames at 20 fps.
+  const seconds = (T * 4) / 20, every = seconds > 6 ? 2 : 1;
+  g.fillStyle = "#555";
+  g.fillText("time (s)", 2, H - 3 * dpr);
+  for (let s = 0; s <= seconds; s += every) {
+    const x = labelW + (s * 5) * cw;
+    g.fillRect(x, rowsH, dpr, 3 * dpr);
+    g.fillText(String(s), Math.min(x + 2 * dpr, W - 12 * dpr), H - 2 * dpr);
   }
   const x = labelW + (state.t / 4) * cw;
   g.fillStyle = "#fff";
-  g.fillRect(x - dpr, 0, 2 * dpr, H);
+  g.fillRect(x - dpr, 0, 2 * dpr, rowsH);
+  c.setAttribute("aria-label", `Cross-attention of “${a.words[wi]}” for each body part over ${seconds.toFixed(1)} s; strongest at ${strongest(a, wi)}`);
+}
+
+// Where a word's attention peaks, in words (for screen readers).
+function strongest(a, wi) {
+  const w = a.words.length, T = a.frames;
+  let best = 0, at = 0;
+  for (let i = 0; i < a.parts.length * T; i++) if (a.data[i * w + wi] > best) { best = a.data[i * w + wi]; at = i; }
+  return `${a.parts[Math.floor(at / T)]}, ${((at % T) * 0.2).toFixed(1)} s`;
 }
 
 function show(source, edited) {
@@ -197,31 +242,43 @@ function request() {
 
 function setBusy(b) {
   state.busy = b;
-  $("generate").disabled = b || !state.ready;
+  $("generate").disabled = $("variations").disabled = b || !state.ready;
   $("editBtn").disabled = b || !state.ready || !state.source;
   $("cancel").disabled = !b;
 }
 
-async function generate() {
-  if (state.busy) return;
-  const r = request();
-  if (!r.prompt) { status("Type a prompt first, e.g. “a person walks forward”.", true); return; }
-  settingsToUrl();
+// One run of the model: busy while it lasts, then its error or cancellation in words.
+async function task(start, work) {
   setBusy(true);
-  status("Starting…");
-  const t0 = performance.now();
+  status(start);
   try {
-    const res = await call("generate", r);
-    show(res.motion, null);
-    $("sourceTitle").textContent = r.prompt;
-    status(`Generated ${(res.motion.frames / 20).toFixed(1)} s of motion in ${((performance.now() - t0) / 1000).toFixed(1)} s.`);
-    updateWords();
+    await work();
   } catch (e) {
     status(explain(e), e.name !== "AbortError");
   } finally {
     setBusy(false);
     $("progress").value = 0;
   }
+}
+const needPrompt = () => status("Type a prompt first, e.g. “a person walks forward”.", true);
+
+async function generate() {
+  if (state.busy) return;
+  const r = request();
+  if (!r.prompt) return needPrompt();
+  const t0 = performance.now();
+  await task("Starting…", async () => {
+    const motion = await generator.generate(r, runOptions());
+    showPicks(null);
+    state.shown = r;
+    settingsToUrl(r, null);
+    show(motion, null);
+    $("sourceTitle").textContent = r.prompt;
+    const took = (performance.now() - t0) / 1000;
+    const workers = await generator.workers();
+    status(`Generated ${(motion.frames / 20).toFixed(1)} s of motion in ${took.toFixed(1)} s${workers > 1 ? " (two workers)" : ""}.`);
+    updateWords();
+  });
 }
 
 function editSpec() {
@@ -232,36 +289,81 @@ function editSpec() {
   return { kind, mode: $("mirrorMode").value };
 }
 
+// Four seeds of one prompt in one batch (seed, seed + 1, …): the first is shown,
+// the buttons above the view switch between them; the one shown is the one an
+// edit, a download or the share link takes.
+async function variations() {
+  if (state.busy) return;
+  const r = request();
+  if (!r.prompt) return needPrompt();
+  const t0 = performance.now();
+  await task("Starting…", async () => {
+    const rs = [0, 1, 2, 3].map((i) => ({ ...r, seed: r.seed + i }));
+    const motions = await generator.generateBatch(rs, runOptions());
+    showPicks(rs.map((req, i) => ({ req, motion: motions[i] })));
+    pick(0);
+    status(`Generated 4 variations in ${((performance.now() - t0) / 1000).toFixed(1)} s; pick one above the view.`);
+    updateWords();
+  });
+}
+
+function showPicks(picks) {
+  state.picks = picks;
+  const box = $("picks");
+  box.innerHTML = "";
+  box.hidden = !picks;
+  (picks || []).forEach(({ req }, i) => {
+    const b = document.createElement("button");
+    b.textContent = `${i + 1}`;
+    b.setAttribute("aria-label", `Variation ${i + 1} (seed ${req.seed})`);
+    b.onclick = () => pick(i);
+    box.appendChild(b);
+  });
+}
+
+function pick(i) {
+  const { req, motion } = state.picks[i];
+  state.shown = req;
+  $("seed").value = req.seed;
+  settingsToUrl(req, null);
+  show(motion, null);
+  $("sourceTitle").textContent = `${req.prompt} (seed ${req.seed})`;
+  [...$("picks").children].forEach((b, k) => b.setAttribute("aria-pressed", String(k === i)));
+}
+
+// The edit of the motion on screen: its own request (prompt, length, seed), so a
+// random seed is not drawn again; from a share link, the link's settings.
 async function edit() {
   if (state.busy) return;
-  const r = { ...request(), edit: editSpec() };
-  if ($("randomSeed").checked) r.seed = Number($("seed").value);
-  setBusy(true);
-  status("Editing…");
-  try {
-    const res = await call("edit", r);
+  const r = { ...(state.shown || request()), edit: editSpec() };
+  await task("Editing…", async () => {
+    const res = await generator.edit(r, runOptions());
+    showPicks(null);
+    const { edit: _, ...source } = r;
+    state.shown = source;
+    settingsToUrl(source, r.edit);
     show(res.source, res.edited);
     $("sourceTitle").textContent = "Source: " + r.prompt;
     $("editedTitle").textContent = "Edited: " + ({ word_swap: "word swap → " + r.edit.target, refine: "refined → " + r.edit.target, reweight: `“${r.edit.word}” × ${r.edit.scale}`, mirror: "mirrored " + r.edit.mode })[r.edit.kind];
     status("Edited (left: source, right: edit; same seed).");
-  } catch (e) {
-    status(explain(e), e.name !== "AbortError");
-  } finally {
-    setBusy(false);
-    $("progress").value = 0;
-  }
+  });
 }
 
+// The words of the prompt for re-weighting; an error (the worker's or the
+// tokenizer's) empties the list and says why beside it.
 async function updateWords() {
-  const id = state.nextId++;
-  const words = await new Promise((resolve) => {
-    const h = (ev) => { if (ev.data.type === "words" && ev.data.id === id) { worker.removeEventListener("message", h); resolve(ev.data.words); } };
-    worker.addEventListener("message", h);
-    worker.postMessage({ type: "words", id, prompt: $("prompt").value });
-  });
   const sel = $("reweightWord");
-  sel.innerHTML = "";
-  (words || []).forEach((w) => sel.add(new Option(w, w)));
+  const keep = sel.value;
+  try {
+    const words = await generator.words($("prompt").value);
+    sel.innerHTML = "";
+    words.forEach((w) => sel.add(new Option(w, w)));
+    if (words.includes(keep)) sel.value = keep;
+    $("reweightHint").textContent = "";
+  } catch (e) {
+    sel.innerHTML = "";
+    $("reweightHint").textContent = "No words to re-weight: " + explain(e);
+  }
 }
 
 function download(name, data, type) {
@@ -277,9 +379,14 @@ function guard(f) { try { f(); } catch (e) { status(explain(e), true); } }
 
 // ---- wiring
 $("generate").onclick = generate;
+$("variations").onclick = variations;
 $("editBtn").onclick = edit;
-$("cancel").onclick = () => worker.postMessage({ type: "cancel" });
-$("play").onclick = () => { state.playing = !state.playing; $("play").textContent = state.playing ? "Pause" : "Play"; };
+$("cancel").onclick = () => state.abort && state.abort.abort();
+$("play").onclick = () => {
+  state.playing = !state.playing;
+  $("play").textContent = state.playing ? "Pause" : "Play";
+  $("play").setAttribute("aria-label", $("play").textContent);
+};
 $("scrub").oninput = () => { state.t = Number($("scrub").value); state.dirty = true; };
 $("speed").onchange = () => { state.speed = Number($("speed").value); };
 $("editKind").onchange = () => { for (const d of document.querySelectorAll(".edit-kind")) d.hidden = d.dataset.kind !== $("editKind").value; };
@@ -291,8 +398,13 @@ $("dlJson").onclick = () => guard(() => download(slug() + ".json", toJson(state.
 $("dlEditBvh").onclick = () => guard(() => download(slug() + "-edited.bvh", toBvh(state.edited), "text/plain"));
 $("dlEditGlb").onclick = () => guard(() => download(slug() + "-edited.glb", toGlb(state.edited), "model/gltf-binary"));
 $("dlEditJson").onclick = () => guard(() => download(slug() + "-edited.json", toJson(state.edited), "application/json"));
-$("share").onclick = async () => { settingsToUrl(); try { await navigator.clipboard.writeText(location.href); status("Link copied."); } catch { status("Copy this page's address to share: " + location.href); } };
+$("share").onclick = async () => { try { await navigator.clipboard.writeText(location.href); status("Link copied."); } catch { status("Copy this page's address to share: " + location.href); } };
 document.addEventListener("keydown", (e) => { if (e.key === "Enter" && (e.ctrlKey || e.metaKey)) generate(); });
 
 setupViews().catch((e) => status(explain(e), true));
-worker.postMessage({ type: "load", base: new URL("model/", location.href).href, backend: params.get("backend") || "auto", cpu: params.get("cpu") || "ndarray" });
+load();
+// The service worker keeps the page and the wasm module for the next visit, offline
+// too (?sw=0 goes without); the model's files are cached by the loader itself.
+if ("serviceWorker" in navigator && params.get("sw") !== "0") {
+  navigator.serviceWorker.register("sw.js").catch((e) => console.warn("the page will not work offline:", e.message));
+}

@@ -1,31 +1,59 @@
-// Time to first motion in headless Chromium through the real page (SALAD_BENCH=1 in tests/run.sh):
-//   node tests/browser/bench.mjs [cpu|cpu-flex|webgpu ...]   (cpu = burn-ndarray, cpu-flex = burn-flex)
-// For each backend: page load → model ready (download + build; a fresh browser
-// profile, so nothing is cached), then one 50-step, 196-frame generation.
+// Browser timings through the real page in headless Chromium (SALAD_BENCH=1 in tests/run.sh):
+//   node tests/browser/bench.mjs [LABEL=DIR[?QUERY] ...]      (default: new=web)
+// DIR is a built page folder (index.html, pkg/, model/); QUERY is added to the page's
+// URL (e.g. workers=1, backend=webgpu). For each, in a fresh browser profile:
+//   first visit: open the page with a prompt in its URL (it generates on load, 196
+//     frames, 50 steps, CPU backend unless QUERY says otherwise): time to the model
+//     being ready, the generation as the page reports it, and the first motion;
+//   second visit: open it again in the same profile (its caches warm): the same;
+//   again: press Generate once more (a steady-state generation).
+// Several labels in one run compare builds side by side on the same machine.
 import { serveWeb, launch } from "./page.mjs";
 
-const backends = process.argv.slice(2).length ? process.argv.slice(2) : ["cpu", "webgpu"];
-const server = await serveWeb();
+const specs = (process.argv.slice(2).length ? process.argv.slice(2) : ["new=web"]).map((a) => {
+  const [label, rest] = a.includes("=") ? [a.slice(0, a.indexOf("=")), a.slice(a.indexOf("=") + 1)] : [a, a];
+  const [dir, query = ""] = rest.split("?");
+  return { label, dir, query };
+});
+
+const ready = (page) => page.waitForFunction(() => /^backend:|did not load/.test(document.getElementById("backend").textContent) || document.getElementById("status").className === "error", null, { timeout: 600_000 });
+const generated = (page) => page.waitForFunction(() => /^Generated/.test(document.getElementById("status").textContent) || document.getElementById("status").className === "error", null, { timeout: 1_800_000 });
+// "Generated 9.8 s of motion in 4.2 s." → 4.2
+const reported = (text) => Number((/in ([\d.]+) s/.exec(text) || [])[1]);
+
+async function visit(page, url) {
+  const t0 = Date.now();
+  await page.goto(url);
+  await ready(page);
+  const tReady = Date.now();
+  await generated(page);
+  const tDone = Date.now();
+  const status = await page.textContent("#status");
+  if (!/^Generated/.test(status)) throw new Error(status);
+  return { ready_s: (tReady - t0) / 1000, generate_s: reported(status), first_motion_s: (tDone - t0) / 1000, status };
+}
+
 const results = [];
-for (const spec of backends) {
-  const [backend, cpu] = spec.split("-");
+for (const { label, dir, query } of specs) {
+  const server = await serveWeb(dir);
+  const backend = /backend=webgpu/.test(query) ? "webgpu" : "cpu";
   const browser = await launch(backend === "webgpu" ? ["--enable-unsafe-webgpu"] : ["--disable-gpu"]);
   try {
-    const page = await browser.newPage({ viewport: { width: 1280, height: 900 } });
-    const t0 = Date.now();
-    await page.goto(server.url + `?backend=${backend}${cpu ? "&cpu=" + cpu : ""}&steps=50&seconds=9.8&seed=1`);
-    await page.waitForFunction(() => /^backend:|did not load/.test(document.getElementById("backend").textContent) || document.getElementById("status").className === "error", null, { timeout: 600_000 });
-    const tReady = Date.now();
-    const info = await page.textContent("#backend");
-    if (!info.startsWith("backend:")) { results.push({ backend: spec, error: await page.textContent("#status") }); continue; }
+    const context = await browser.newContext({ viewport: { width: 1280, height: 900 } });
+    const page = await context.newPage();
+    const url = server.url + `?backend=${backend}&steps=50&seconds=9.8&seed=1&prompt=a+person+walks+forward${query ? "&" + query : ""}`;
+    const first = await visit(page, url);
+    const second = await visit(page, url);
     await page.click("#generate");
-    await page.waitForFunction(() => /^Generated/.test(document.getElementById("status").textContent) || document.getElementById("status").className === "error", null, { timeout: 1_800_000 });
-    const tDone = Date.now();
-    const status = await page.textContent("#status");
-    results.push({ backend: spec, info, load_s: (tReady - t0) / 1000, generate_s: (tDone - tReady) / 1000, first_motion_s: (tDone - t0) / 1000, status });
+    await page.waitForFunction((s) => document.getElementById("status").textContent !== s, second.status);
+    await generated(page);
+    const again = reported(await page.textContent("#status"));
+    results.push({ label, dir, query, backend: await page.textContent("#backend"), first, second, again_generate_s: again });
+  } catch (e) {
+    results.push({ label, dir, query, error: e.message });
   } finally {
     await browser.close();
+    await server.close();
   }
 }
-server.close();
 console.log(JSON.stringify(results, null, 2));

@@ -1,12 +1,36 @@
 // End-to-end test of the page (web/, built by scripts/build-web.sh) in headless Chromium:
 //   npm i --prefix tests/browser && node --test tests/browser/e2e.test.mjs
 // Loads the page, types a prompt, generates, checks the 3-D view is not blank, runs one
-// edit, downloads a BVH and parses it, and saves a screenshot to target/e2e/page.png.
+// edit (the shown source kept, the edit in the share link, which reopens it), downloads
+// BVH and glTF, runs axe-core at desktop and phone widths and saves screenshots to
+// target/e2e/. A second test stops the server and generates again from the caches,
+// then serves a new bundle and checks it replaces the cached one.
 import { test } from "node:test";
 import assert from "node:assert/strict";
-import { mkdirSync, readFileSync } from "node:fs";
+import { copyFileSync, mkdirSync, mkdtempSync, readFileSync, readdirSync, rmSync, symlinkSync, writeFileSync } from "node:fs";
+import { createHash } from "node:crypto";
+import { tmpdir } from "node:os";
 import { join } from "node:path";
 import { root, serveWeb, launch } from "./page.mjs";
+
+const out = join(root, "target", "e2e");
+mkdirSync(out, { recursive: true });
+const statusIs = (page, re, timeout = 300_000) =>
+  page.waitForFunction((src) => new RegExp(src).test(document.getElementById("status").textContent) || document.getElementById("status").className === "error", re.source, { timeout });
+const ready = (page) => page.waitForFunction(() => /^backend:|did not load/.test(document.getElementById("backend").textContent), null, { timeout: 300_000 });
+async function downloadText(page, button) {
+  const [dl] = await Promise.all([page.waitForEvent("download"), page.click(button)]);
+  const p = join(out, "dl-" + Date.now() + "-" + dl.suggestedFilename());
+  await dl.saveAs(p);
+  return readFileSync(p, "utf8");
+}
+// axe-core's serious and critical findings, as lines a reader can act on.
+async function axe(page) {
+  await page.addScriptTag({ path: join(root, "tests/browser/node_modules/axe-core/axe.min.js") });
+  const r = await page.evaluate(() => window.axe.run(document, { resultTypes: ["violations"] }));
+  return r.violations.filter((v) => v.impact === "serious" || v.impact === "critical")
+    .map((v) => `${v.impact} ${v.id}: ${v.help} (${v.nodes.map((n) => n.target.join(" ")).join(", ")})`);
+}
 
 function parseBvh(text) {
   const [head, motion] = text.split(/\nMOTION\s*\n/);
@@ -62,8 +86,6 @@ test("the page generates, edits, draws and downloads", { timeout: 600_000 }, asy
     await page.fill("#steps", "4");
     // Download the BVH and parse it.
     const [dl] = await Promise.all([page.waitForEvent("download"), page.click("#dlBvh")]);
-    const out = join(root, "target", "e2e");
-    mkdirSync(out, { recursive: true });
     await dl.saveAs(join(out, "motion.bvh"));
     const bvh = parseBvh(readFileSync(join(out, "motion.bvh"), "utf8"));
     assert.equal(bvh.joints, 22);
@@ -76,10 +98,195 @@ test("the page generates, edits, draws and downloads", { timeout: 600_000 }, asy
     const bytes = readFileSync(join(out, "motion.glb"));
     assert.equal(bytes.subarray(0, 4).toString("latin1"), "glTF");
     assert.equal(bytes.readUInt32LE(8), bytes.length, "the GLB header's length is the file's");
+    // The heat map says what its axes and colours are.
+    assert.match(await page.textContent("#heatLegendA"), /low.*high.*body parts.*time \(s\)/s);
+    assert.ok(await page.locator("#heatLegendA").isVisible());
     await page.screenshot({ path: join(out, "page.png") });
+    assert.deepEqual(await axe(page), [], "no serious or critical accessibility findings at 1280 px");
+
+    // Keyboard: Tab from the prompt reaches Generate; Space on the play button pauses.
+    await page.focus("#prompt");
+    let reached = false;
+    for (let i = 0; i < 12 && !reached; i++) {
+      await page.keyboard.press("Tab");
+      reached = await page.evaluate(() => document.activeElement.id === "generate");
+    }
+    assert.ok(reached, "Tab reaches the Generate button");
+    await page.focus("#play");
+    await page.keyboard.press("Space");
+    assert.equal(await page.textContent("#play"), "Play", "Space on the play button pauses");
+    await page.keyboard.press("Space");
+
+    // Phone width: one column, nothing wider than the screen, still no serious findings.
+    await page.setViewportSize({ width: 390, height: 844 });
+    await page.waitForTimeout(300);
+    const wide = await page.evaluate(() => document.documentElement.scrollWidth);
+    assert.ok(wide <= 391, `the page fits 390 px (scrollWidth ${wide})`);
+    await page.screenshot({ path: join(out, "page-390.png"), fullPage: true });
+    assert.deepEqual(await axe(page), [], "no serious or critical accessibility findings at 390 px");
+    await page.setViewportSize({ width: 1280, height: 900 });
     assert.deepEqual(errors, [], "no errors in the console");
   } finally {
     await browser.close();
     server.close();
+  }
+});
+
+test("page fixes and variations: the edit keeps the shown source, the link carries the edit, four seeds, word errors are told", { timeout: 600_000 }, async (t) => {
+  const server = await serveWeb();
+  const browser = await launch(["--disable-gpu"]);
+  try {
+    const page = await browser.newPage({ viewport: { width: 1280, height: 900 }, acceptDownloads: true });
+    await page.goto(server.url + "?steps=3&seconds=2&seed=5&sw=0");
+    await ready(page);
+    await page.fill("#prompt", "a person waves with the right hand");
+    await page.check("#randomSeed");
+    await page.click("#generate");
+    await statusIs(page, /^Generated/);
+    const shown = await downloadText(page, "#dlJson");
+    const seed = await page.inputValue("#seed");
+
+    await t.test("an edit with a random seed edits the motion on screen", async () => {
+      await page.selectOption("#editKind", "mirror");
+      await page.selectOption("#mirrorMode", "all");
+      await page.click("#editBtn");
+      await statusIs(page, /^Edited/);
+      assert.match(await page.textContent("#status"), /^Edited/);
+      assert.equal(await page.inputValue("#seed"), seed, "no new seed was drawn");
+      assert.equal(await downloadText(page, "#dlJson"), shown, "the edit's source is the motion that was shown");
+    });
+
+    await t.test("the share link carries the edit and reopens it", async () => {
+      const link = new URL(page.url());
+      assert.equal(link.searchParams.get("edit"), "mirror");
+      assert.equal(link.searchParams.get("mode"), "all");
+      assert.equal(link.searchParams.get("seed"), seed);
+      const other = await browser.newPage({ viewport: { width: 1280, height: 900 }, acceptDownloads: true });
+      await other.goto(link.href);
+      await ready(other);
+      await statusIs(other, /^Edited/);
+      assert.match(await other.textContent("#status"), /^Edited/);
+      assert.match(await other.textContent("#editedTitle"), /mirrored all/);
+      assert.equal(await downloadText(other, "#dlJson"), shown, "the link's source is the shared one");
+      await other.close();
+    });
+
+    await t.test("four variations in one batch, each the motion of its seed", async () => {
+      await page.fill("#prompt", "a person jumps");
+      await page.uncheck("#randomSeed");
+      await page.fill("#seed", "40");
+      await page.click("#variations");
+      await statusIs(page, /^Generated 4 variations/);
+      assert.match(await page.textContent("#status"), /^Generated 4 variations/);
+      assert.equal(await page.locator("#picks button").count(), 4);
+      await page.click("#picks button:nth-child(3)");
+      assert.equal(await page.inputValue("#seed"), "42");
+      assert.equal(await page.getAttribute("#picks button:nth-child(3)", "aria-pressed"), "true");
+      assert.match(page.url(), /seed=42/);
+      const picked = JSON.parse(await downloadText(page, "#dlJson"));
+      await page.click("#generate");
+      await statusIs(page, /^Generated [\d.]+ s of motion/);
+      const alone = JSON.parse(await downloadText(page, "#dlJson"));
+      const a = picked.joints.flat(Infinity), b = alone.joints.flat(Infinity);
+      assert.equal(a.length, b.length);
+      const diff = a.reduce((m, v, i) => Math.max(m, Math.abs(v - b[i])), 0);
+      assert.ok(diff < 1e-4, `the third variation is seed 42's motion (max difference ${diff} m)`);
+      assert.ok(await page.locator("#picks").isHidden(), "a single generation hides the picks");
+    });
+
+    await t.test("a prompt the tokenizer refuses empties the word list and says why", async () => {
+      await page.selectOption("#editKind", "reweight");
+      assert.ok((await page.locator("#reweightWord option").count()) > 0, "the words of the prompt are listed");
+      await page.fill("#prompt", "");
+      await page.locator("#prompt").dispatchEvent("change");
+      await page.waitForFunction(() => document.getElementById("reweightHint").textContent !== "", null, { timeout: 30_000 });
+      assert.match(await page.textContent("#reweightHint"), /No words/);
+      assert.equal(await page.locator("#reweightWord option").count(), 0);
+      await page.fill("#prompt", "a person walks");
+      await page.locator("#prompt").dispatchEvent("change");
+      await page.waitForFunction(() => document.getElementById("reweightWord").options.length === 3, null, { timeout: 30_000 });
+      assert.equal(await page.textContent("#reweightHint"), "");
+    });
+  } finally {
+    await browser.close();
+    await server.close();
+  }
+});
+
+// A copy of web/ whose model files can be replaced: the page's files copied, pkg/ linked.
+function webCopy() {
+  const dir = mkdtempSync(join(tmpdir(), "salad-page-"));
+  const web = join(root, "web");
+  for (const f of ["index.html", "app.js", "style.css", "sw.js", "shell.js"]) copyFileSync(join(web, f), join(dir, f));
+  symlinkSync(join(web, "pkg"), join(dir, "pkg"));
+  mkdirSync(join(dir, "model"));
+  for (const f of readdirSync(join(web, "model"))) {
+    if (f === "model.json" || f === "Std.npy") copyFileSync(join(web, "model", f), join(dir, "model", f));
+    else symlinkSync(join(web, "model", f), join(dir, "model", f));
+  }
+  return dir;
+}
+
+// A new bundle in place: Std.npy with its last value changed a little, and a manifest that says so.
+function replaceBundle(dir) {
+  const std = readFileSync(join(dir, "model", "Std.npy"));
+  std.writeFloatLE(std.readFloatLE(std.length - 4) * 1.01, std.length - 4);
+  writeFileSync(join(dir, "model", "Std.npy"), std);
+  const m = JSON.parse(readFileSync(join(dir, "model", "model.json"), "utf8"));
+  m.files["Std.npy"] = { bytes: std.length, sha256: createHash("sha256").update(std).digest("hex") };
+  m.description = "the same model with another Std.npy";
+  writeFileSync(join(dir, "model", "model.json"), JSON.stringify(m, null, 2));
+  return m.files["Std.npy"].sha256;
+}
+
+const modelKeys = (page) => page.evaluate(async () => (await (await caches.open("salad-model")).keys()).map((r) => r.url));
+
+test("a second visit works with the server stopped, and a new bundle replaces the cached one", { timeout: 600_000 }, async () => {
+  const dir = webCopy();
+  let server = await serveWeb(dir);
+  const browser = await launch(["--disable-gpu"]);
+  const errors = [];
+  try {
+    const context = await browser.newContext({ viewport: { width: 1280, height: 900 } });
+    const page = await context.newPage();
+    page.on("pageerror", (e) => errors.push(e.message));
+    const generate = async () => {
+      await page.click("#generate");
+      await statusIs(page, /^Generated/);
+      assert.match(await page.textContent("#status"), /^Generated/);
+    };
+    await page.goto(server.url + "?steps=2&seconds=2&seed=1");
+    await ready(page);
+    await page.evaluate(() => navigator.serviceWorker.ready);
+    await generate();
+    const first = await modelKeys(page);
+    assert.equal(first.length, 8, `the manifest and seven files are cached: ${first}`);
+
+    await server.close();
+    await page.reload();
+    await ready(page);
+    assert.match(await page.textContent("#backend"), /^backend:/, "the model loads with the server stopped");
+    await generate();
+
+    const oldStd = JSON.parse(readFileSync(join(dir, "model", "model.json"), "utf8")).files["Std.npy"].sha256;
+    const newStd = replaceBundle(dir);
+    server = await serveWeb(dir, server.port);
+    await page.reload();
+    await ready(page);
+    await generate();
+    const second = await modelKeys(page);
+    assert.equal(second.length, 8, `still one bundle cached: ${second}`);
+    assert.ok(second.some((u) => u.endsWith("Std.npy?sha256=" + newStd)), "the new Std.npy is cached");
+    assert.ok(!second.some((u) => u.includes(oldStd)), "the old Std.npy is gone");
+
+    await server.close();
+    await page.reload();
+    await ready(page);
+    await generate();
+    assert.deepEqual(errors, [], "no errors on the page");
+  } finally {
+    await browser.close();
+    await server.close();
+    rmSync(dir, { recursive: true, force: true });
   }
 });

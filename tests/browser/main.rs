@@ -75,7 +75,7 @@ trait Pipe: Sized {
 impl<T> Pipe for T {}
 
 async fn generator(backend: &str) -> Result<Generator, JsValue> {
-    Generator::from_url(format!("{BASE}build/model-random/"), js(&format!("{{\"backend\":\"{backend}\"}}"))).await
+    Generator::from_url(format!("{BASE}build/model-random/"), Some(js(&format!("{{\"backend\":\"{backend}\"}}")))).await
 }
 
 async fn run(p: js_sys::Promise) -> Result<JsValue, JsValue> {
@@ -95,7 +95,7 @@ fn message(e: &JsValue) -> String {
 async fn parity(g: &Generator, tol: f32) {
     let fx = fetch_json(&format!("{BASE}target/browser-fixture/reference.json")).await;
     let req = get(&fx, "request");
-    let m = run(g.generate(req.clone(), JsValue::UNDEFINED)).await.expect("generate");
+    let m = run(g.generate(req.clone(), None)).await.expect("generate");
     let want = get(&fx, "generate");
     let dj = max_diff(&floats(&m, "joints"), &floats(&want, "joints"));
     let df = max_diff(&floats(&m, "features"), &floats(&want, "features"));
@@ -106,21 +106,21 @@ async fn parity(g: &Generator, tol: f32) {
     );
     // The same request with the foot lock off.
     let _ = Reflect::set(&req, &JsValue::from_str("foot_lock"), &JsValue::FALSE);
-    let raw = run(g.generate(req, JsValue::UNDEFINED)).await.expect("generate without the foot lock");
+    let raw = run(g.generate(req, None)).await.expect("generate without the foot lock");
     let dr = max_diff(&floats(&raw, "joints"), &floats(&get(&fx, "generate_no_foot_lock"), "joints"));
     assert!(dr < tol, "generate without the foot lock differs from native: joints {dr}");
     let er = get(&fx, "edit");
     // The native EditRequest flattens the source request; the wasm API takes the same shape.
-    let r = run(g.edit(er, JsValue::UNDEFINED)).await.expect("edit");
+    let r = run(g.edit(er, None)).await.expect("edit");
     let ds = max_diff(&floats(&get(&r, "source"), "joints"), &floats(&get(&fx, "edit_source"), "joints"));
     let de = max_diff(&floats(&get(&r, "edited"), "joints"), &floats(&get(&fx, "edit_edited"), "joints"));
     assert!(ds < tol && de < tol, "edit differs from native: source {ds}, edited {de}");
     // Inpainting the native motion, a timeline, and the mirror.
     let ir = get(&fx, "inpaint_request");
     let _ = Reflect::set(&ir, &JsValue::from_str("source"), &want);
-    let inp = run(g.inpaint(ir, JsValue::UNDEFINED)).await.expect("inpaint");
+    let inp = run(g.inpaint(ir, None)).await.expect("inpaint");
     let di = max_diff(&floats(&inp, "joints"), &floats(&get(&fx, "inpaint"), "joints"));
-    let long = run(g.timeline(get(&fx, "timeline_request"), JsValue::UNDEFINED)).await.expect("timeline");
+    let long = run(g.timeline(get(&fx, "timeline_request"), None)).await.expect("timeline");
     let dt = max_diff(&floats(&long, "joints"), &floats(&get(&fx, "timeline"), "joints"));
     let mirrored = g.reflect(&want).expect("reflect");
     let dm = max_diff(&floats(&mirrored, "joints"), &floats(&get(&fx, "reflect"), "joints"));
@@ -163,7 +163,7 @@ async fn full_small_generation_and_exports() {
     });
     let m = run(g.generate(
         js(r#"{"prompt":"a person jumps","frames":48,"steps":6,"guidance":5,"seed":3}"#),
-        cb.as_ref().clone(),
+        Some(cb.as_ref().clone()),
     ))
     .await
     .unwrap();
@@ -188,12 +188,9 @@ async fn full_small_generation_and_exports() {
     let npy2 = to_npy(&m, Some("joints".into())).unwrap();
     assert!(npy2.length() > 48 * 66 * 4);
     // The same seed gives the same motion.
-    let m2 = run(g.generate(
-        js(r#"{"prompt":"a person jumps","frames":48,"steps":6,"guidance":5,"seed":3}"#),
-        JsValue::UNDEFINED,
-    ))
-    .await
-    .unwrap();
+    let m2 = run(g.generate(js(r#"{"prompt":"a person jumps","frames":48,"steps":6,"guidance":5,"seed":3}"#), None))
+        .await
+        .unwrap();
     assert_eq!(max_diff(&floats(&m, "joints"), &floats(&m2, "joints")), 0.0);
 }
 
@@ -216,14 +213,14 @@ async fn bad_arguments_are_errors_and_the_generator_survives() {
     ];
     for (req, want) in gen_cases {
         let shown = format!("{:?}", JSON::stringify(&req).ok());
-        let e = run(g.generate(req, JsValue::UNDEFINED)).await.expect_err(&format!("{shown} should fail"));
+        let e = run(g.generate(req, None)).await.expect_err(&format!("{shown} should fail"));
         let m = message(&e);
         assert!(!m.is_empty() && m.contains(want), "{shown}: {m}");
     }
     let nan = js(r#"{"prompt":"a person walks","frames":40}"#);
     Reflect::set(&nan, &"guidance".into(), &JsValue::from(f64::NAN)).unwrap();
-    assert!(message(&run(g.generate(nan, JsValue::UNDEFINED)).await.unwrap_err()).contains("guidance"));
-    let e = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), JsValue::from(5)))
+    assert!(message(&run(g.generate(nan, None)).await.unwrap_err()).contains("guidance"));
+    let e = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), Some(JsValue::from(5))))
         .await
         .unwrap_err();
     assert!(message(&e).contains("callback"));
@@ -238,25 +235,21 @@ async fn bad_arguments_are_errors_and_the_generator_survives() {
     ];
     for (edit, want) in edit_cases {
         let req = js(&format!(r#"{{"prompt":"a person walks","frames":40,"steps":2,"edit":{edit}}}"#));
-        let e = run(g.edit(req, JsValue::UNDEFINED)).await.expect_err(edit);
+        let e = run(g.edit(req, None)).await.expect_err(edit);
         let m = message(&e);
         assert!(m.contains(want), "{edit}: {m}");
     }
-    assert!(message(
-        &run(g.edit(js(r#"{"prompt":"a person walks","frames":40}"#), JsValue::UNDEFINED)).await.unwrap_err()
-    )
-    .contains("edit"));
+    assert!(message(&run(g.edit(js(r#"{"prompt":"a person walks","frames":40}"#), None)).await.unwrap_err())
+        .contains("edit"));
     // Cancel through the callback, then through cancel().
     let stop = Closure::<dyn FnMut(u32, u32) -> bool>::new(|done: u32, _t: u32| done < 2);
-    let e = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":5}"#), stop.as_ref().clone()))
+    let e = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":5}"#), Some(stop.as_ref().clone())))
         .await
         .unwrap_err();
     assert_eq!(get(&e, "name").as_string().as_deref(), Some("AbortError"));
-    let p = g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":5}"#), JsValue::UNDEFINED);
+    let p = g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":5}"#), None);
     // A second run while one is going is refused.
-    let busy = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":1}"#), JsValue::UNDEFINED))
-        .await
-        .unwrap_err();
+    let busy = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":1}"#), None)).await.unwrap_err();
     assert!(message(&busy).contains("already running"), "{}", message(&busy));
     g.cancel();
     let e = run(p).await.unwrap_err();
@@ -266,16 +259,14 @@ async fn bad_arguments_are_errors_and_the_generator_survives() {
     assert!(message(&to_bvh(&JsValue::from(1)).unwrap_err()).contains("motion"));
     assert!(message(&to_bvh(&js(r#"{"frames":2,"fps":20,"joints":[1,2,3]}"#)).unwrap_err()).contains("joint values"));
     // Still usable.
-    let m =
-        run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), JsValue::UNDEFINED)).await.unwrap();
+    let m = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), None)).await.unwrap();
     assert_eq!(get(&m, "frames").as_f64(), Some(40.0));
 }
 
 #[wasm_bindgen_test]
 async fn bad_inpaint_and_timeline_requests_are_errors() {
     let g = generator("cpu").await.unwrap();
-    let m =
-        run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), JsValue::UNDEFINED)).await.unwrap();
+    let m = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), None)).await.unwrap();
     let with_source = |body: &str| {
         let r = js(body);
         let _ = Reflect::set(&r, &JsValue::from_str("source"), &m);
@@ -289,7 +280,7 @@ async fn bad_inpaint_and_timeline_requests_are_errors() {
         (js(r#"{"prompt":"a person sits","keep":{"parts":["legs"]}}"#), "source"),
     ];
     for (r, want) in cases {
-        let e = run(g.inpaint(r, JsValue::UNDEFINED)).await.unwrap_err();
+        let e = run(g.inpaint(r, None)).await.unwrap_err();
         assert!(message(&e).contains(want), "{want}: {}", message(&e));
     }
     let long = [
@@ -301,35 +292,191 @@ async fn bad_inpaint_and_timeline_requests_are_errors() {
         ),
     ];
     for (r, want) in long {
-        let e = run(g.timeline(r, JsValue::UNDEFINED)).await.unwrap_err();
+        let e = run(g.timeline(r, None)).await.unwrap_err();
         assert!(message(&e).contains(want), "{want}: {}", message(&e));
     }
     assert!(g.reflect(&js(r#"{"fps":20,"frames":1,"joints":[]}"#)).is_err());
     // Still usable.
-    assert!(run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), JsValue::UNDEFINED))
-        .await
-        .is_ok());
+    assert!(run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":2}"#), None)).await.is_ok());
 }
 
 #[wasm_bindgen_test]
 async fn bad_bundles_and_options_are_errors() {
-    let e = Generator::from_url(format!("{BASE}build/model-random/"), js(r#"{"backend":"tpu"}"#)).await.err().unwrap();
+    let e = Generator::from_url(format!("{BASE}build/model-random/"), Some(js(r#"{"backend":"tpu"}"#)))
+        .await
+        .err()
+        .unwrap();
     assert!(message(&e).contains("backend"), "{}", message(&e));
-    let e = Generator::from_url(format!("{BASE}no/such/model/"), JsValue::UNDEFINED).await.err().unwrap();
+    let e = Generator::from_url(format!("{BASE}no/such/model/"), None).await.err().unwrap();
     assert!(message(&e).contains("404") || message(&e).contains("download"), "{}", message(&e));
-    let e = Generator::from_files(JsValue::from(1), JsValue::UNDEFINED).await.err().unwrap();
+    let e = Generator::from_files(JsValue::from(1), None).await.err().unwrap();
     assert!(message(&e).contains("Map"), "{}", message(&e));
-    let e = Generator::from_files(js("{}"), js(r#"{"backend":"cpu"}"#)).await.err().unwrap();
+    let e = Generator::from_files(js("{}"), Some(js(r#"{"backend":"cpu"}"#))).await.err().unwrap();
     assert!(message(&e).contains("missing"), "{}", message(&e));
-    let e = Generator::from_files(js(r#"{"model.json":"x"}"#), js(r#"{"backend":"cpu"}"#)).await.err().unwrap();
+    let e = Generator::from_files(js(r#"{"model.json":"x"}"#), Some(js(r#"{"backend":"cpu"}"#))).await.err().unwrap();
     assert!(message(&e).contains("Uint8Array"), "{}", message(&e));
     let files = Object::new();
     Reflect::set(&files, &"model.json".into(), &Uint8Array::from(&b"{\"format\":1}"[..])).unwrap();
-    let e = Generator::from_files(files.into(), js(r#"{"backend":"cpu"}"#)).await.err().unwrap();
+    let e = Generator::from_files(files.into(), Some(js(r#"{"backend":"cpu"}"#))).await.err().unwrap();
     assert!(message(&e).contains("manifest"), "{}", message(&e));
 }
 
-/// Issue #5: the served text encoder compiled to wasm32 gives the native numbers.
+/// The download events a `fromUrl` reported: `(file, cached)` per event, and the last `loaded`/`total`.
+async fn load_recorded(url: &str, options: &str) -> Result<(Generator, Vec<(String, bool)>, f64, f64), JsValue> {
+    let events = Array::new();
+    let record =
+        Function::new_with_args("events", "return (p) => { events.push(p); }").call1(&JsValue::NULL, &events).unwrap();
+    let o = js(options);
+    Reflect::set(&o, &"onProgress".into(), &record).unwrap();
+    let g = Generator::from_url(url.to_string(), Some(o)).await?;
+    let mut seen = Vec::new();
+    let (mut loaded, mut total) = (0.0, 0.0);
+    for e in events.iter().filter(|e| get(e, "phase").as_string().as_deref() == Some("download")) {
+        seen.push((get(&e, "file").as_string().unwrap(), get(&e, "cached").as_bool().unwrap()));
+        loaded = get(&e, "loaded").as_f64().unwrap();
+        total = get(&e, "total").as_f64().unwrap();
+    }
+    Ok((g, seen, loaded, total))
+}
+
+async fn cached_urls() -> Vec<String> {
+    let caches = get(&js_sys::global(), "caches");
+    let open: Function = get(&caches, "open").unchecked_into();
+    let c = run(open.call1(&caches, &"salad-model".into()).unwrap().into()).await.unwrap();
+    let keys: Function = get(&c, "keys").unchecked_into();
+    let reqs: Array = run(keys.call0(&c).unwrap().into()).await.unwrap().unchecked_into();
+    reqs.iter().map(|r| get(&r, "url").as_string().unwrap()).collect()
+}
+
+/// fromUrl downloads every file once, keeps it in the Cache API under its
+/// checksum, reads it from there the next time (same motion), refuses a corrupt
+/// file by its checksum without caching it, and `cache: false` bypasses the cache.
+#[wasm_bindgen_test]
+async fn bundles_are_cached_by_checksum() {
+    Generator::clear_cache().await.unwrap();
+    let url = format!("{BASE}build/model-random/");
+    let (g1, first, loaded, total) = load_recorded(&url, r#"{"backend":"cpu"}"#).await.unwrap();
+    assert!(!first.is_empty() && first.iter().all(|(_, c)| !c), "a first load downloads: {first:?}");
+    assert_eq!(loaded, total, "the combined progress reaches the total");
+    let files: std::collections::BTreeSet<_> = first.iter().map(|(f, _)| f.clone()).collect();
+    assert_eq!(files.len(), 7, "all seven files report progress: {files:?}");
+    let urls = cached_urls().await;
+    assert_eq!(urls.len(), 8, "seven files and the manifest are cached: {urls:?}");
+    assert!(urls.iter().filter(|u| u.contains("?sha256=")).count() == 7, "{urls:?}");
+
+    let (g2, second, _, _) = load_recorded(&url, r#"{"backend":"cpu"}"#).await.unwrap();
+    assert!(second.len() == 7 && second.iter().all(|(_, c)| *c), "a second load reads the cache: {second:?}");
+    let req = r#"{"prompt":"a person walks forward","frames":40,"steps":2,"seed":3}"#;
+    let a = run(g1.generate(js(req), None)).await.unwrap();
+    let b = run(g2.generate(js(req), None)).await.unwrap();
+    assert_eq!(floats(&a, "joints"), floats(&b, "joints"), "the cached bundle makes the same motion");
+
+    let e = load_recorded(&format!("{BASE}target/browser-fixture/corrupt-model/"), r#"{"backend":"cpu"}"#)
+        .await
+        .err()
+        .expect("a corrupt bundle is refused");
+    assert!(message(&e).contains("Std.npy is corrupt"), "{}", message(&e));
+    assert!(!cached_urls().await.iter().any(|u| u.contains("corrupt-model")), "nothing of it is cached");
+
+    let (_, third, _, _) = load_recorded(&url, r#"{"backend":"cpu","cache":false}"#).await.unwrap();
+    assert!(third.iter().all(|(_, c)| !c), "cache: false downloads again: {third:?}");
+    let e = Generator::from_url(url, Some(js(r#"{"cache":"yes"}"#))).await.err().unwrap();
+    assert!(message(&e).contains("option cache"), "{}", message(&e));
+}
+
+/// `{ onProgress, signal }`: an AbortSignal aborted before the run rejects at once,
+/// one aborted during it stops after the current step; both reject with an
+/// AbortError and leave the generator usable. A signal that is not one is an error.
+#[wasm_bindgen_test]
+async fn abort_signals_stop_runs() {
+    let g = generator("cpu").await.unwrap();
+    let req = r#"{"prompt":"a person walks forward","frames":40,"steps":20,"seed":1}"#;
+    // (controller, options): onProgress counts steps and aborts after `at` of them.
+    let make = Function::new_with_args(
+        "at",
+        "const c = new AbortController(); const o = { steps: 0, signal: c.signal, \
+         onProgress: (d) => { o.steps = d; if (d >= at) c.abort(); } }; if (at === 0) c.abort(); return o;",
+    );
+    let before = make.call1(&JsValue::NULL, &0.into()).unwrap();
+    let e = run(g.generate(js(req), Some(before.clone()))).await.err().expect("an aborted signal rejects");
+    assert_eq!(get(&e, "name").as_string().as_deref(), Some("AbortError"));
+    assert_eq!(get(&before, "steps").as_f64(), Some(0.0), "nothing ran");
+    let during = make.call1(&JsValue::NULL, &2.into()).unwrap();
+    let e = run(g.edit(js(&req.replace('}', r#","edit":{"kind":"mirror","mode":"all"}}"#)), Some(during.clone())))
+        .await
+        .err()
+        .expect("aborting rejects");
+    assert_eq!(get(&e, "name").as_string().as_deref(), Some("AbortError"));
+    assert_eq!(get(&during, "steps").as_f64(), Some(2.0), "stopped after the step that aborted");
+    let e = run(g.generate(js(req), Some(js(r#"{"signal":5}"#)))).await.err().unwrap();
+    assert!(message(&e).contains("AbortSignal"), "{}", message(&e));
+    let e = run(g.generate(js(req), Some(js("7")))).await.err().unwrap();
+    assert!(message(&e).contains("progress callback"), "{}", message(&e));
+    let m = run(g.generate(js(&req.replace("20", "2")), None)).await.unwrap();
+    assert_eq!(get(&m, "frames").as_f64(), Some(40.0), "the generator is usable after an abort");
+}
+
+/// Guidance on two generators, as salad-web/worker's two workers run it: the
+/// unconditional half of every step from the other generator's
+/// `unconditionalVelocity` gives the one-generator motion; a helper that gives the
+/// wrong thing is an error and the generator stays usable.
+#[wasm_bindgen_test]
+async fn guidance_split_over_two_generators_matches() {
+    let g = generator("cpu").await.unwrap();
+    let other: JsValue = generator("cpu").await.unwrap().into();
+    let req = r#"{"prompt":"a person walks forward and waves","frames":48,"steps":4,"guidance":6,"seed":9}"#;
+    let one = run(g.generate(js(req), None)).await.unwrap();
+    let steps = Array::new();
+    let options = Function::new_with_args(
+        "g, steps",
+        "return { unconditional: (z, d, t, f) => g.unconditionalVelocity(z, d, t, f), onProgress: (d) => { steps.push(d); } };",
+    )
+    .call2(&JsValue::NULL, &other, &steps)
+    .unwrap();
+    let two = run(g.generate(js(req), Some(options.clone()))).await.unwrap();
+    assert_eq!(steps.length(), 4, "progress after every step");
+    let d = max_diff(&floats(&one, "joints"), &floats(&two, "joints"));
+    assert!(d < 1e-4, "joints differ by {d}");
+    let (a, b) = (get(&one, "attention"), get(&two, "attention"));
+    assert!(max_diff(&floats(&a, "data"), &floats(&b, "data")) < 1e-5, "the heat map is the conditional branch's");
+    for (helper, says) in [
+        ("return { unconditional: () => Promise.resolve(new Float32Array(3)) }", "3 values"),
+        ("return { unconditional: () => Promise.reject(new Error('gone')) }", "gone"),
+        ("return { unconditional: 5 }", "option unconditional"),
+    ] {
+        let o = Function::new_no_args(helper).call0(&JsValue::NULL).unwrap();
+        let e = run(g.generate(js(req), Some(o))).await.err().expect(helper);
+        assert!(message(&e).contains(says), "{helper}: {}", message(&e));
+    }
+    let again = run(g.generate(js(req), None)).await.unwrap();
+    assert_eq!(floats(&again, "joints"), floats(&one, "joints"), "usable after the errors");
+
+    // generateBatch: each motion of a batch (other lengths and seeds beside it) is its
+    // own generation, on one generator and split over two.
+    let other_req = r#"{"prompt":"a person jumps","frames":40,"steps":4,"guidance":6,"seed":2}"#;
+    let second = run(g.generate(js(other_req), None)).await.unwrap();
+    let batch = js(&format!("[{req},{other_req}]"));
+    for options in [None, Some(options.clone())] {
+        let ms: Array = run(g.generate_batch(batch.clone(), options)).await.unwrap().unchecked_into();
+        assert_eq!(ms.length(), 2);
+        for (m, alone) in ms.iter().zip([&one, &second]) {
+            let d = max_diff(&floats(&m, "joints"), &floats(alone, "joints"));
+            assert!(d < 1e-4, "a batched motion differs from its own generation by {d}");
+        }
+    }
+    for (bad, says) in [
+        ("[]".to_string(), "1 to 8"),
+        ("{}".to_string(), "array"),
+        (format!("[{}]", vec![req; 9].join(",")), "1 to 8"),
+        (format!("[{req},{}]", other_req.replace("\"steps\":4", "\"steps\":5")), "share steps"),
+        (format!("[{req},{{\"prompt\":\"x\",\"frames\":41}}]"), "multiple of 4"),
+    ] {
+        let e = run(g.generate_batch(js(&bad), None)).await.err().expect(&bad);
+        assert!(message(&e).contains(says), "{bad}: {}", message(&e));
+    }
+}
+
+/// The served text encoder compiled to wasm32 gives the native numbers.
 #[wasm_bindgen_test]
 async fn text_encoder_matches_native() {
     use salad::text::weights::{MANIFEST_FILE, TOKENIZER_FILE, WEIGHTS_F16_FILE};

@@ -14,15 +14,18 @@ async function freePort() {
   });
 }
 
-export async function serveWeb() {
-  const port = await freePort();
-  const proc = spawn("python3", ["-m", "http.server", "-b", "127.0.0.1", "-d", join(root, "web"), String(port)], { stdio: "ignore" });
+// Serves `dir` (default $SALAD_WEB_DIR or web/) on `port` (default a free one); close()
+// resolves once the server is gone.
+export async function serveWeb(dir = process.env.SALAD_WEB_DIR || join(root, "web"), port = 0) {
+  port = port || (await freePort());
+  const proc = spawn("python3", ["-m", "http.server", "-b", "127.0.0.1", "-d", dir, String(port)], { stdio: "ignore" });
+  const gone = new Promise((resolve) => proc.once("exit", resolve));
   const url = `http://127.0.0.1:${port}/`;
   for (let i = 0; i < 100; i++) {
     try { if ((await fetch(url)).ok) break; } catch {}
     await new Promise((r) => setTimeout(r, 100));
   }
-  return { url, close: () => proc.kill() };
+  return { url, port, close: () => { proc.kill(); return gone; } };
 }
 
 export async function launch(extraArgs = []) {

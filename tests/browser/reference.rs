@@ -91,7 +91,23 @@ fn write_browser_reference() {
     let od = root.join("target/browser-fixture");
     std::fs::create_dir_all(&od).unwrap();
     std::fs::write(od.join("reference.json"), serde_json::to_vec(&out).unwrap()).unwrap();
+    write_corrupt_bundle(&dir, &od.join("corrupt-model"));
     assert_eq!(m.frames, 40);
     assert_eq!(long.frames, 240);
     assert_eq!(m.joints.len(), 40 * 66);
+}
+
+/// The bundle with one byte of Std.npy flipped and its manifest unchanged: the
+/// browser's loader must refuse it by checksum and cache none of it.
+fn write_corrupt_bundle(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let mut bytes = std::fs::read(e.path()).unwrap();
+        if e.file_name() == "Std.npy" {
+            let last = bytes.len() - 1;
+            bytes[last] ^= 0x40;
+        }
+        std::fs::write(to.join(e.file_name()), bytes).unwrap();
+    }
 }

@@ -1,22 +1,22 @@
 // The npm package's glTF export, read by the tools people import it with:
 // the Khronos glTF Validator and three.js's GLTFLoader (both from the npm
 // registry, installed by `npm ci --prefix tests/browser`).
-//   bash scripts/build-web.sh && node --experimental-wasm-modules --test tests/npm/
+//   bash scripts/build-web.sh && node --test tests/npm/
 import { test } from "node:test";
 import assert from "node:assert/strict";
 import { readFileSync } from "node:fs";
 import { fileURLToPath } from "node:url";
 import { join, dirname } from "node:path";
+import { loadPackage } from "./package.mjs";
 import { createRequire } from "node:module";
 
 const root = join(dirname(fileURLToPath(import.meta.url)), "..", "..");
-const pkg = process.env.SALAD_NPM_PKG || join(root, "target", "npm");
 const model = process.env.SALAD_MODEL || join(root, "build", "model-random");
 const deps = join(root, "tests", "browser", "node_modules");
 const validator = createRequire(join(deps, "x.js"))("gltf-validator");
 const THREE = await import(join(deps, "three", "build", "three.module.js"));
 const { GLTFLoader } = await import(join(deps, "three", "examples", "jsm", "loaders", "GLTFLoader.js"));
-const { Generator, toGlb } = await import(join(pkg, "salad.js"));
+const { Generator, toGlb } = await loadPackage();
 
 const files = new Map();
 for (const n of ["model.json", "vae.bin", "denoiser.bin", "Mean.npy", "Std.npy", "text-encoder.json", "text-encoder.f16.safetensors", "tokenizer.json"]) {

@@ -1,16 +1,16 @@
 // Node smoke test of the npm package (target/npm, wasm-pack's bundler target):
-//   bash scripts/build-web.sh && node --experimental-wasm-modules --test tests/npm/
+//   bash scripts/build-web.sh && node --test tests/npm/
 // Loads build/model-random from disk and generates a short motion on the CPU backend.
 import { test } from "node:test";
 import assert from "node:assert/strict";
 import { readFileSync } from "node:fs";
 import { fileURLToPath } from "node:url";
 import { join, dirname } from "node:path";
+import { loadPackage } from "./package.mjs";
 
 const root = join(dirname(fileURLToPath(import.meta.url)), "..", "..");
-const pkg = process.env.SALAD_NPM_PKG || join(root, "target", "npm");
 const model = process.env.SALAD_MODEL || join(root, "build", "model-random");
-const { Generator, toBvh, toJson, toNpy } = await import(join(pkg, "salad.js"));
+const { Generator, toBvh, toJson, toNpy } = await loadPackage();
 
 const files = new Map();
 for (const n of ["model.json", "vae.bin", "denoiser.bin", "Mean.npy", "Std.npy", "text-encoder.json", "text-encoder.f16.safetensors", "tokenizer.json"]) {
@@ -36,4 +36,13 @@ test("generates a short motion on the CPU and exports it", async () => {
   await assert.rejects(Generator.fromFiles(new Map(), { backend: "cpu" }), /missing/);
   const again = await g.generate({ prompt: "a person walks forward", frames: 40, steps: 3, seed: 1 });
   assert.deepEqual(again.joints, m.joints);
+  // An AbortSignal stops a run after the step that aborted it.
+  const c = new AbortController();
+  let done = 0;
+  await assert.rejects(
+    g.generate({ prompt: "a person walks forward", frames: 40, steps: 10 }, { onProgress: (d) => { done = d; if (d === 2) c.abort(); }, signal: c.signal }),
+    { name: "AbortError" },
+  );
+  assert.equal(done, 2);
+  await assert.rejects(g.generate({ prompt: "a person walks", frames: 40 }, { signal: AbortSignal.abort() }), { name: "AbortError" });
 });

@@ -1,11 +1,11 @@
 //! Motion files: BVH reading (plain or gzip) with forward kinematics to
 //! global joint positions, and writing a 22-joint motion as BVH or glTF.
 //!
-//! Parsing uses the `bvh_anim` crate; this module adds what it lacks: the
-//! channel-order-aware forward kinematics and an exporter that solves joint
-//! rotations from positions.
+//! `parse` reads the text; this module adds the channel-order-aware forward
+//! kinematics and an exporter that solves joint rotations from positions.
 
 mod glb;
+pub mod parse;
 mod write;
 
 pub use glb::write_glb;
@@ -55,60 +55,45 @@ pub fn gunzip_if_compressed(bytes: &[u8]) -> Result<std::borrow::Cow<'_, [u8]>, 
 
 pub fn read_bytes(bytes: &[u8]) -> Result<BvhMotion, String> {
     let text = gunzip_if_compressed(bytes)?;
-    let bvh = bvh_anim::from_bytes(&text).map_err(|e| format!("malformed BVH: {e}"))?;
-    forward_kinematics(&bvh)
-}
-
-fn channel_axis(c: bvh_anim::ChannelType) -> (bool, usize) {
-    use bvh_anim::ChannelType::*;
-    match c {
-        RotationX => (true, 0),
-        RotationY => (true, 1),
-        RotationZ => (true, 2),
-        PositionX => (false, 0),
-        PositionY => (false, 1),
-        PositionZ => (false, 2),
-    }
+    let text = std::str::from_utf8(&text).map_err(|e| format!("malformed BVH: not UTF-8 text ({e})"))?;
+    forward_kinematics(&parse::parse(text)?)
 }
 
 /// Global positions of every joint and end site in every frame. A joint's
 /// position channels replace its OFFSET (as in the Bandai Namco files);
 /// rotation channels compose in the order listed (first = outermost).
-fn forward_kinematics(bvh: &bvh_anim::Bvh) -> Result<BvhMotion, String> {
-    let joints: Vec<_> = bvh.joints().collect();
-    if joints.is_empty() {
-        return Err("malformed BVH: no joints".into());
-    }
-    let num_channels: usize = joints.iter().map(|j| j.data().channels().len()).sum();
+fn forward_kinematics(bvh: &parse::Parsed) -> Result<BvhMotion, String> {
+    let joints = &bvh.joints;
+    let num_channels: usize = joints.iter().map(|j| j.channels.len()).sum();
     let mut names = Vec::new();
     let mut parents = Vec::new();
     // For every node: its source joint (None for end sites) and static offset.
     let mut source: Vec<Option<usize>> = Vec::new();
     let mut offsets = Vec::new();
     let mut node_of_joint = vec![0usize; joints.len()];
+    // Where each joint's channels start in a frame's row.
+    let mut first_channel = Vec::with_capacity(joints.len());
+    let mut c = 0;
     for (i, j) in joints.iter().enumerate() {
-        let d = j.data();
         node_of_joint[i] = names.len();
-        names.push(d.name().to_string());
-        parents.push(d.parent_index().map(|p| node_of_joint[p]));
+        first_channel.push(c);
+        c += j.channels.len();
+        names.push(j.name.clone());
+        parents.push(j.parent.map(|p| node_of_joint[p]));
         source.push(Some(i));
-        let o = d.offset();
-        offsets.push([o.x as f64, o.y as f64, o.z as f64]);
-        if let Some(e) = d.end_site() {
-            names.push(format!("{}/End", d.name()));
+        offsets.push(j.offset);
+        if let Some(e) = j.end {
+            names.push(format!("{}/End", j.name));
             parents.push(Some(node_of_joint[i]));
             source.push(None);
-            offsets.push([e.x as f64, e.y as f64, e.z as f64]);
+            offsets.push(e);
         }
     }
-    let frames: Vec<_> = bvh.frames().collect();
+    let frames = &bvh.frames;
     if frames.is_empty() {
         return Err("malformed BVH: no frames".into());
     }
-    let frame_time = bvh.frame_time().as_secs_f64();
-    if frame_time.is_nan() || frame_time <= 0.0 {
-        return Err("malformed BVH: frame time must be positive".into());
-    }
+    let frame_time = bvh.frame_time;
     let mut positions = Vec::with_capacity(frames.len());
     for (f, frame) in frames.iter().enumerate() {
         if frame.len() != num_channels {
@@ -121,12 +106,12 @@ fn forward_kinematics(bvh: &bvh_anim::Bvh) -> Result<BvhMotion, String> {
             let mut q = IDENTITY;
             if let Some(j) = source[n] {
                 let mut moved = [false; 3];
-                for c in joints[j].data().channels() {
-                    let v = *frame.get(c).ok_or("malformed BVH: channel index out of range")? as f64;
+                for (k, ch) in joints[j].channels.iter().enumerate() {
+                    let v = frame[first_channel[j] + k] as f64;
                     if !v.is_finite() {
                         return Err(format!("frame {f}: non-finite value for joint {}", names[n]));
                     }
-                    match channel_axis(c.channel_type()) {
+                    match (ch.rotation, ch.axis) {
                         (true, a) => {
                             let mut axis = [0.0; 3];
                             axis[a] = 1.0;

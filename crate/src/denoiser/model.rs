@@ -205,7 +205,8 @@ impl Denoiser {
         Ok(Tensor::cat(vec![v0, v1], 0))
     }
 
-    fn forward_batch(
+    /// One forward of the whole batch, never split (a caller that runs one guidance branch).
+    pub(crate) fn forward_batch(
         &self,
         z: Tensor<4>,
         t: &[usize],

@@ -19,7 +19,7 @@ use crate::text::TextEncoder;
 use crate::vae::Vae;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 pub const BUNDLE_FORMAT: u32 = 1;
 /// What every bundle's weights carry from the shared data they are trained on.
@@ -83,9 +83,13 @@ impl BundleManifest {
         Ok(m)
     }
 
-    /// Size and checksum of one file.
-    pub fn verify(&self, name: &str, bytes: &[u8]) -> Result<(), SaladError> {
-        let e = self.files.get(name).ok_or_else(|| arg(format!("{BUNDLE_MANIFEST} does not list {name}")))?;
+    fn entry(&self, name: &str) -> Result<&FileEntry, SaladError> {
+        self.files.get(name).ok_or_else(|| arg(format!("{BUNDLE_MANIFEST} does not list {name}")))
+    }
+
+    /// The size of one file (a cut download), without hashing it.
+    pub fn verify_size(&self, name: &str, bytes: &[u8]) -> Result<(), SaladError> {
+        let e = self.entry(name)?;
         if e.bytes != bytes.len() as u64 {
             return Err(arg(format!(
                 "{name} has {} bytes, the manifest says {} (truncated or a different file)",
@@ -93,7 +97,13 @@ impl BundleManifest {
                 e.bytes
             )));
         }
-        if e.sha256 != sha256_hex(bytes) {
+        Ok(())
+    }
+
+    /// Size and checksum of one file.
+    pub fn verify(&self, name: &str, bytes: &[u8]) -> Result<(), SaladError> {
+        self.verify_size(name, bytes)?;
+        if self.entry(name)?.sha256 != sha256_hex(bytes) {
             return Err(arg(format!("{name} is corrupt: its SHA-256 does not match the manifest")));
         }
         Ok(())
@@ -103,11 +113,27 @@ impl BundleManifest {
 impl Salad {
     /// Build the model from the bundle's files (name → bytes), all verified first.
     pub fn from_files(files: &BTreeMap<String, Vec<u8>>, device: &Device) -> Result<Salad, SaladError> {
+        Self::from_checked_files(files, &BTreeSet::new(), device)
+    }
+
+    /// As [`Salad::from_files`], but the files named in `checked` already had their
+    /// SHA-256 compared with this manifest's by the caller (the browser's loader,
+    /// with the platform's hash): only their sizes are checked here. Every file is
+    /// hashed once either way.
+    pub fn from_checked_files(
+        files: &BTreeMap<String, Vec<u8>>,
+        checked: &BTreeSet<String>,
+        device: &Device,
+    ) -> Result<Salad, SaladError> {
         let get =
             |n: &str| files.get(n).map(Vec::as_slice).ok_or_else(|| arg(format!("the model file {n} is missing")));
         let manifest = BundleManifest::from_json(get(BUNDLE_MANIFEST)?)?;
         for n in BUNDLE_FILES {
-            manifest.verify(n, get(n)?)?;
+            if checked.contains(n) {
+                manifest.verify_size(n, get(n)?)?;
+            } else {
+                manifest.verify(n, get(n)?)?;
+            }
         }
         let vae = Vae::load_bytes(get("vae.bin")?, device)?;
         let (denoiser, dcfg) = Denoiser::load_bytes(get("denoiser.bin")?, device).map_err(|e| arg(e.to_string()))?;
@@ -123,8 +149,14 @@ impl Salad {
         if normalizer.dim() != vae.feature_dim() {
             return Err(arg(format!("Mean/Std have {} channels, the VAE {}", normalizer.dim(), vae.feature_dim())));
         }
-        let text =
-            TextEncoder::from_served_bytes(get(MANIFEST_FILE)?, get(WEIGHTS_F16_FILE)?, get(TOKENIZER_FILE)?, device)?;
+        let text = TextEncoder::from_checked_bytes(
+            get(MANIFEST_FILE)?,
+            get(WEIGHTS_F16_FILE)?,
+            get(TOKENIZER_FILE)?,
+            &manifest.entry(WEIGHTS_F16_FILE)?.sha256,
+            &manifest.entry(TOKENIZER_FILE)?.sha256,
+            device,
+        )?;
         if text.hidden_size() != dcfg.text_dim {
             return Err(arg(format!(
                 "the denoiser reads {}-wide text features, the encoder gives {}",

@@ -148,6 +148,77 @@ impl GenerateJob {
     pub fn schedule(&self) -> (&Ddim, usize) {
         (&self.ddim, self.next)
     }
+
+    /// This step's latents `[B, T, 7, C]`, timestep and each row's latent frames, for a
+    /// host that computes the unconditional branch elsewhere (the browser's second
+    /// worker, [`Salad::unconditional_velocity`]); `None` when the job is done.
+    pub fn pending(&self) -> Option<(Tensor<4>, usize, &[usize])> {
+        self.ddim.timesteps.get(self.next).map(|&t| (self.z.clone(), t, self.frames.as_slice()))
+    }
+
+    /// One step with the unconditional velocity `vu` computed elsewhere: only the
+    /// conditional branch runs here, then guidance and the DDIM update as in `step`.
+    pub fn step_with_unconditional(&mut self, s: &Salad, vu: Tensor<4>) -> Result<(), SaladError> {
+        self.check_velocity("unconditional", &vu)?;
+        match self.conditional_velocity(s) {
+            Some(vc) => self.guided_update(vc, vu),
+            None => Ok(()),
+        }
+    }
+
+    /// The conditional branch of this step alone (its cross-attention recorded for
+    /// the heat map); `None` when the job is done. A host that runs the
+    /// unconditional branch elsewhere calls this meanwhile, then `guided_update`.
+    pub fn conditional_velocity(&mut self, s: &Salad) -> Option<Tensor<4>> {
+        let &step = self.ddim.timesteps.get(self.next)?;
+        let b = self.frames.len();
+        Some(s.denoiser.forward_batch(self.z.clone(), &vec![step; b], &self.cond.narrow(b, b), &mut self.heat))
+    }
+
+    /// Guidance from both branches' velocities and the DDIM update: the step is done.
+    pub fn guided_update(&mut self, vc: Tensor<4>, vu: Tensor<4>) -> Result<(), SaladError> {
+        let Some(&step) = self.ddim.timesteps.get(self.next) else { return Ok(()) };
+        self.check_velocity("unconditional", &vu)?;
+        self.check_velocity("conditional", &vc)?;
+        self.z = self.ddim.step(guide(vc, vu, self.guidance), step, self.z.clone());
+        self.next += 1;
+        Ok(())
+    }
+
+    fn check_velocity(&self, name: &str, v: &Tensor<4>) -> Result<(), SaladError> {
+        if v.dims() == self.z.dims() {
+            return Ok(());
+        }
+        Err(SaladError::Argument(format!(
+            "the {name} velocity has shape {:?}, the latents {:?}",
+            v.dims(),
+            self.z.dims()
+        )))
+    }
+}
+
+impl Salad {
+    /// The text side of the unconditional branch for rows of `frames` latent frames.
+    pub fn unconditional(&self, frames: &[usize]) -> Result<Conditioning, SaladError> {
+        let uncond = self.text.tokenizer().unconditional();
+        self.conditioning(vec![uncond; frames.len()], frames.to_vec())
+    }
+
+    /// The unconditional branch of one guided step, alone: the velocity for latents `z`
+    /// `[B, T, 7, C]` at timestep `t` with the empty prompt (`cond` from
+    /// [`Salad::unconditional`]). Each row equals its row of the batched step's.
+    pub fn unconditional_velocity(&self, z: Tensor<4>, t: usize, cond: &Conditioning) -> Result<Tensor<4>, SaladError> {
+        let [b, frames, parts, c] = z.dims();
+        let lat = self.vae.config.latent_dim;
+        let longest = cond.motion_lengths.iter().copied().max().unwrap_or(0);
+        if b != cond.motion_lengths.len() || parts != 7 || c != lat || frames != longest {
+            return Err(SaladError::Argument(format!(
+                "latents of shape [{b}, {frames}, {parts}, {c}] do not fit {} rows of at most {longest} frames × 7 × {lat}",
+                cond.motion_lengths.len()
+            )));
+        }
+        Ok(self.denoiser.forward_batch(z, &vec![t; b], cond, &mut crate::denoiser::attention::NoControl))
+    }
 }
 
 impl Job for GenerateJob {

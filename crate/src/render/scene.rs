@@ -81,8 +81,10 @@ impl Renderer {
             .ok_or_else(|| js_error("this browser has no WebGL2, which the 3-D view needs"))?
             .dyn_into::<web_sys::WebGl2RenderingContext>()
             .map_err(|_| js_error("the canvas did not give a WebGL2 context"))?;
-        let context = Context::from_gl_context(std::sync::Arc::new(context::Context::from_webgl2_context(gl)))
-            .map_err(|e| js_error(format!("WebGL2 did not start: {e}")))?;
+        // three-d takes an Arc; the page's one thread never shares it.
+        #[allow(clippy::arc_with_non_send_sync)]
+        let gl = std::sync::Arc::new(context::Context::from_webgl2_context(gl));
+        let context = Context::from_gl_context(gl).map_err(|e| js_error(format!("WebGL2 did not start: {e}")))?;
         let (w, h) = (canvas.width().max(1), canvas.height().max(1));
         let camera = Camera::new_perspective(
             Viewport::new_at_origo(w, h),

@@ -44,7 +44,7 @@ impl TextEncoder {
     /// From a BERT safetensors file (F32 or F16, Hugging Face names) and a
     /// tokenizer.json, without checksums (e.g. the float32 original).
     pub fn from_bytes(weights: &[u8], tokenizer_json: &[u8], device: &Device) -> Result<Self, TextError> {
-        Self::load(BertConfig::minilm_l6(), weights, tokenizer_json, device)
+        Self::load(BertConfig::minilm_l6(), weights, tokenizer_json, sha256_hex(weights), device)
     }
 
     /// From the served files: checks both against the manifest's SHA-256 first.
@@ -56,10 +56,44 @@ impl TextEncoder {
     ) -> Result<Self, TextError> {
         let manifest = Manifest::from_json(manifest_json)?;
         manifest.verify(weights, tokenizer_json)?;
-        Self::load(manifest.config, weights, tokenizer_json, device)
+        let sha = manifest.weights.sha256.clone();
+        Self::load(manifest.config, weights, tokenizer_json, sha, device)
     }
 
-    fn load(config: BertConfig, weights: &[u8], tokenizer_json: &[u8], device: &Device) -> Result<Self, TextError> {
+    /// From served files whose checksums the caller has already checked (a model
+    /// bundle's manifest lists the same SHA-256): `weights_sha256` and
+    /// `tokenizer_sha256` must be the ones this encoder's manifest names, which
+    /// costs a comparison instead of hashing 45 MB again.
+    pub fn from_checked_bytes(
+        manifest_json: &[u8],
+        weights: &[u8],
+        tokenizer_json: &[u8],
+        weights_sha256: &str,
+        tokenizer_sha256: &str,
+        device: &Device,
+    ) -> Result<Self, TextError> {
+        let manifest = Manifest::from_json(manifest_json)?;
+        for (e, sha, bytes) in [
+            (&manifest.weights, weights_sha256, weights.len()),
+            (&manifest.tokenizer, tokenizer_sha256, tokenizer_json.len()),
+        ] {
+            if e.sha256 != sha || e.bytes != bytes as u64 {
+                return Err(TextError::Checksum(format!(
+                    "{}: the text encoder's manifest names another file than the model's manifest",
+                    e.file
+                )));
+            }
+        }
+        Self::load(manifest.config, weights, tokenizer_json, weights_sha256.to_string(), device)
+    }
+
+    fn load(
+        config: BertConfig,
+        weights: &[u8],
+        tokenizer_json: &[u8],
+        weights_sha256: String,
+        device: &Device,
+    ) -> Result<Self, TextError> {
         let tokenizer = TextTokenizer::from_bytes(tokenizer_json)?;
         if tokenizer.vocab_size() != config.vocab_size {
             return Err(TextError::Weights(format!(
@@ -69,7 +103,7 @@ impl TextEncoder {
             )));
         }
         let bert = load_bert(weights, &config, device)?;
-        Ok(TextEncoder { tokenizer, bert, device: device.clone(), weights_sha256: sha256_hex(weights) })
+        Ok(TextEncoder { tokenizer, bert, device: device.clone(), weights_sha256 })
     }
 
     /// From a folder: the served files if `text-encoder.json` is there, otherwise

@@ -12,7 +12,7 @@
 
 use super::engine;
 use super::generator::{
-    default_guidance, default_steps, parse_fields, progress_fn, prop, salad_error, start, Generator, Inner, JsTicker,
+    default_guidance, default_steps, parse_fields, prop, salad_error, start, ticker, Generator, Inner,
 };
 use super::js_error;
 use super::motion_js::{motion_from_js, motion_to_js};
@@ -59,11 +59,10 @@ async fn drive<J: Job>(
     foot_lock: Option<bool>,
     job: impl FnOnce(&Salad) -> Result<J, SaladError>,
 ) -> Result<JsValue, JsValue> {
-    let cb = progress_fn(on_progress)?;
+    let mut ticker = ticker(inner, on_progress)?;
     let busy = start(inner)?;
     let s = &inner.salad;
     let job = job(s).map_err(salad_error)?;
-    let mut ticker = JsTicker { cb, cancel: inner.cancel.clone() };
     let m = engine::run_one(s, job, foot_lock.unwrap_or(s.foot_lock), &mut ticker).await.map_err(salad_error)?;
     drop(busy);
     Ok(motion_to_js(&m))
@@ -79,7 +78,7 @@ impl Generator {
     pub fn inpaint(
         &self,
         #[wasm_bindgen(unchecked_param_type = "InpaintRequest")] request: JsValue,
-        #[wasm_bindgen(unchecked_param_type = "StepCallback | undefined")] on_progress: JsValue,
+        #[wasm_bindgen(unchecked_optional_param_type = "StepCallback | RunOptions")] on_progress: Option<JsValue>,
     ) -> js_sys::Promise {
         let inner = self.inner.clone();
         wasm_bindgen_futures::future_to_promise(async move {
@@ -101,7 +100,10 @@ impl Generator {
             let generate =
                 GenerateRequest { prompt: r.prompt, frames, steps: r.steps, guidance: r.guidance, seed: r.seed };
             let req = InpaintRequest { generate, keep: r.keep };
-            drive(&inner, on_progress, r.foot_lock, |s| s.start_inpaint(s.encode(&features)?, &req)).await
+            drive(&inner, on_progress.unwrap_or(JsValue::UNDEFINED), r.foot_lock, |s| {
+                s.start_inpaint(s.encode(&features)?, &req)
+            })
+            .await
         })
     }
 
@@ -112,14 +114,14 @@ impl Generator {
     pub fn timeline(
         &self,
         #[wasm_bindgen(unchecked_param_type = "TimelineRequest")] request: JsValue,
-        #[wasm_bindgen(unchecked_param_type = "StepCallback | undefined")] on_progress: JsValue,
+        #[wasm_bindgen(unchecked_optional_param_type = "StepCallback | RunOptions")] on_progress: Option<JsValue>,
     ) -> js_sys::Promise {
         let inner = self.inner.clone();
         wasm_bindgen_futures::future_to_promise(async move {
             let allowed = ["segments", "steps", "guidance", "seed", "foot_lock"];
             let r: JsTimeline = parse_fields(request, "timeline", &allowed)?;
             let req = TimelineRequest { segments: r.segments, steps: r.steps, guidance: r.guidance, seed: r.seed };
-            drive(&inner, on_progress, r.foot_lock, |s| s.start_timeline(&req)).await
+            drive(&inner, on_progress.unwrap_or(JsValue::UNDEFINED), r.foot_lock, |s| s.start_timeline(&req)).await
         })
     }
 

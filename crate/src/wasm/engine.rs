@@ -5,8 +5,12 @@
 //! the browser parity test checks it against native `Salad::generate` /
 //! `Salad::edit` on the same bundle.
 
+use super::generator::describe;
 use crate::pipeline::{EditRequest, GenerateRequest, Job, Latents, Motion, Salad, SaladError};
-use burn::tensor::Tensor;
+use burn::tensor::{Tensor, TensorData};
+use js_sys::{Array, Float32Array, Function, Promise, Uint32Array};
+use wasm_bindgen::{JsCast, JsValue};
+use wasm_bindgen_futures::JsFuture;
 
 /// Told after every step; `Err(Cancelled)` stops the loop.
 pub trait Ticker {
@@ -64,15 +68,60 @@ pub async fn run_one(
         .ok_or_else(|| SaladError::Argument("the job made no motion (a timeline window could not start)".into()))
 }
 
-/// `Salad::generate`, asynchronously, with the foot lock on or off.
+/// `Salad::generate` of one request or a batch (`Salad::start_generate_batch`: same
+/// steps and guidance, each motion equal to its own generation), asynchronously.
+/// With `unconditional`, a JS function `(z, dims, t, frames) => Promise<Float32Array>`
+/// (salad-web/worker's second worker), each step's unconditional branch is computed
+/// there while this thread computes the conditional one: the two halves of
+/// classifier-free guidance on two cores.
 pub async fn generate(
     s: &Salad,
-    r: &GenerateRequest,
+    rs: &[GenerateRequest],
     foot_lock: bool,
     ticker: &mut impl Ticker,
-) -> Result<Motion, SaladError> {
-    let job = s.start_generate(r)?;
-    Ok(run(s, job, foot_lock, ticker).await?.remove(0))
+    unconditional: Option<&Function>,
+) -> Result<Vec<Motion>, SaladError> {
+    let job = s.start_generate_batch(rs)?;
+    let Some(unconditional) = unconditional else { return run(s, job, foot_lock, ticker).await };
+    let fail = |e: &JsValue| SaladError::Argument(format!("the unconditional branch failed: {}", describe(e)));
+    let mut job = job;
+    while let Some((z, t, frames)) = job.pending() {
+        let (dims, device) = (z.dims(), z.device());
+        let frames: Vec<u32> = frames.iter().map(|&f| f as u32).collect();
+        let host = read(z).await?;
+        let shape: Array = dims.iter().map(|&d| JsValue::from(d as u32)).collect();
+        let args = Array::of4(
+            &Float32Array::from(&host[..]).into(),
+            &shape.into(),
+            &JsValue::from(t as u32),
+            &Uint32Array::from(&frames[..]).into(),
+        );
+        // Posted first, so the other worker computes while this one does.
+        let pending: Promise = unconditional
+            .apply(&JsValue::NULL, &args)
+            .map_err(|e| fail(&e))?
+            .dyn_into()
+            .map_err(|_| SaladError::Argument("the unconditional branch must return a Promise".into()))?;
+        let vc = job.conditional_velocity(s).expect("a pending step");
+        let vu = JsFuture::from(pending).await.map_err(|e| fail(&e))?;
+        let vu: Float32Array = vu
+            .dyn_into()
+            .map_err(|_| SaladError::Argument("the unconditional branch must give a Float32Array".into()))?;
+        if vu.length() as usize != host.len() {
+            return Err(SaladError::Argument(format!(
+                "the unconditional branch gave {} values for latents of {}",
+                vu.length(),
+                host.len()
+            )));
+        }
+        job.guided_update(vc, Tensor::from_data(TensorData::new(vu.to_vec(), dims), &device))?;
+        ticker.tick(job.done(), job.total()).await?;
+    }
+    let mut out = Vec::new();
+    for l in job.latents() {
+        out.push(finish(s, l, foot_lock).await?);
+    }
+    Ok(out)
 }
 
 /// `Salad::edit`, asynchronously: the source motion and its edit.

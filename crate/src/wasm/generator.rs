@@ -9,16 +9,16 @@
 //! g.cancel();                                       // stops a running generate/edit (AbortError)
 //! ```
 
+use super::download;
 use super::engine::{self, Ticker};
 use super::motion_js::motion_to_js;
 use super::{abort_error, global_get, js_error, yield_now};
-use crate::pipeline::bundle::{BundleManifest, BUNDLE_FILES, BUNDLE_MANIFEST};
-use crate::pipeline::{Edit, EditRequest, GenerateRequest, Salad, SaladError};
+use crate::pipeline::{Edit, EditRequest, GenerateRequest, Motion, Salad, SaladError};
 use burn::tensor::Device;
 use js_sys::{Array, Function, Object, Reflect, Uint8Array};
 use serde::Deserialize;
 use std::cell::Cell;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::rc::Rc;
 use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
@@ -179,6 +179,7 @@ async fn choose(backend: &str, cpu: &str) -> Result<(Device, String, String), Js
 struct Options {
     backend: String,
     cpu: String,
+    cache: bool,
     on_progress: Option<Function>,
 }
 
@@ -197,7 +198,11 @@ fn options(o: &JsValue) -> Result<Options, JsValue> {
         v if v.is_undefined() || v.is_null() => None,
         v => Some(v.dyn_into::<Function>().map_err(|_| js_error("option onProgress must be a function"))?),
     };
-    Ok(Options { backend: text("backend", "auto")?, cpu: text("cpu", "ndarray")?, on_progress })
+    let cache = match prop(o, "cache") {
+        v if v.is_undefined() || v.is_null() => true,
+        v => v.as_bool().ok_or_else(|| js_error("option cache must be true or false"))?,
+    };
+    Ok(Options { backend: text("backend", "auto")?, cpu: text("cpu", "ndarray")?, cache, on_progress })
 }
 
 fn report(cb: &Option<Function>, fields: &[(&str, JsValue)]) {
@@ -213,11 +218,7 @@ fn report(cb: &Option<Function>, fields: &[(&str, JsValue)]) {
 /// Bundle files from a `Map` or a plain object of name → Uint8Array / ArrayBuffer.
 fn files_from_js(files: &JsValue) -> Result<BTreeMap<String, Vec<u8>>, JsValue> {
     let entries: Array = if let Some(m) = files.dyn_ref::<js_sys::Map>() {
-        js_sys::try_iter(m)
-            .ok()
-            .flatten()
-            .map(|it| it.filter_map(Result::ok).collect::<Array>())
-            .unwrap_or_else(Array::new)
+        js_sys::try_iter(m).ok().flatten().map(|it| it.filter_map(Result::ok).collect::<Array>()).unwrap_or_default()
     } else if files.is_object() {
         Object::entries(files.unchecked_ref())
     } else {
@@ -240,50 +241,6 @@ fn files_from_js(files: &JsValue) -> Result<BTreeMap<String, Vec<u8>>, JsValue> 
     Ok(out)
 }
 
-/// GET `url` with the browser's cache; the body as bytes, streamed with progress.
-async fn fetch_bytes(url: &str, mut on_chunk: impl FnMut(usize)) -> Result<Vec<u8>, String> {
-    let fetch =
-        global_get("fetch").dyn_into::<Function>().map_err(|_| "this environment has no fetch()".to_string())?;
-    let resp = JsFuture::from(js_sys::Promise::from(
-        fetch.call1(&JsValue::NULL, &JsValue::from_str(url)).map_err(|e| format!("{e:?}"))?,
-    ))
-    .await
-    .map_err(|e| format!("could not download {url}: {}", describe(&e)))?;
-    if !prop(&resp, "ok").as_bool().unwrap_or(false) {
-        let status = prop(&resp, "status").as_f64().unwrap_or(0.0);
-        return Err(format!("could not download {url}: the server answered {status}"));
-    }
-    let body = prop(&resp, "body");
-    let get_reader = prop(&body, "getReader").dyn_into::<Function>();
-    if let Ok(get_reader) = get_reader {
-        let reader = get_reader.call0(&body).map_err(|e| describe(&e))?;
-        let read = prop(&reader, "read").dyn_into::<Function>().map_err(|_| "bad stream reader".to_string())?;
-        let mut out = Vec::new();
-        loop {
-            let chunk = JsFuture::from(js_sys::Promise::from(read.call0(&reader).map_err(|e| describe(&e))?))
-                .await
-                .map_err(|e| format!("the download of {url} broke off: {}", describe(&e)))?;
-            if prop(&chunk, "done").as_bool().unwrap_or(true) {
-                break;
-            }
-            let v: Uint8Array = prop(&chunk, "value").unchecked_into();
-            let n = out.len();
-            out.resize(n + v.length() as usize, 0);
-            v.copy_to(&mut out[n..]);
-            on_chunk(v.length() as usize);
-        }
-        Ok(out)
-    } else {
-        let ab = prop(&resp, "arrayBuffer").dyn_into::<Function>().map_err(|_| "bad response".to_string())?;
-        let buf = JsFuture::from(js_sys::Promise::from(ab.call0(&resp).map_err(|e| describe(&e))?))
-            .await
-            .map_err(|e| describe(&e))?;
-        let bytes = Uint8Array::new(&buf).to_vec();
-        on_chunk(bytes.len());
-        Ok(bytes)
-    }
-}
-
 pub(super) fn describe(e: &JsValue) -> String {
     e.dyn_ref::<js_sys::Error>()
         .map(|e| String::from(e.message()))
@@ -295,15 +252,22 @@ pub(super) struct Inner {
     pub(super) salad: Salad,
     backend: String,
     reason: String,
-    webgpu: bool,
     busy: Cell<bool>,
+    /// The empty prompt's conditioning for the last row lengths unconditionalVelocity saw.
+    unconditional: std::cell::RefCell<Option<(Vec<usize>, crate::denoiser::Conditioning)>>,
     pub(super) cancel: Rc<Cell<bool>>,
 }
 
-/// Progress to JS after every step, then the event loop; cancel() or a false from the callback stops.
+/// Progress to JS after every step, then the event loop; cancel(), an aborted
+/// `AbortSignal` or a false from the callback stops.
 pub(super) struct JsTicker {
-    pub(super) cb: Option<Function>,
-    pub(super) cancel: Rc<Cell<bool>>,
+    cb: Option<Function>,
+    cancel: Rc<Cell<bool>>,
+    signal: Option<JsValue>,
+}
+
+fn aborted(signal: &JsValue) -> bool {
+    prop(signal, "aborted").as_bool() == Some(true)
 }
 
 impl Ticker for JsTicker {
@@ -317,7 +281,7 @@ impl Ticker for JsTicker {
             }
         }
         yield_now().await;
-        if self.cancel.get() {
+        if self.cancel.get() || self.signal.as_ref().is_some_and(aborted) {
             return Err(SaladError::Cancelled);
         }
         Ok(())
@@ -341,13 +305,75 @@ pub(super) fn start(inner: &Rc<Inner>) -> Result<Busy, JsValue> {
     Ok(Busy(inner.clone()))
 }
 
-pub(super) fn progress_fn(v: JsValue) -> Result<Option<Function>, JsValue> {
-    if v.is_undefined() || v.is_null() {
+/// The second argument of generate/edit/inpaint/timeline: a progress callback, or
+/// `{ onProgress, signal }` with an `AbortSignal` (aborting it rejects the run
+/// with an AbortError, as cancel() does; one aborted already rejects at once).
+pub(super) fn ticker(inner: &Inner, v: JsValue) -> Result<JsTicker, JsValue> {
+    let none = |v: &JsValue| v.is_undefined() || v.is_null();
+    let (cb, signal) = if none(&v) {
+        (JsValue::UNDEFINED, JsValue::UNDEFINED)
+    } else if v.is_function() {
+        (v, JsValue::UNDEFINED)
+    } else if v.is_object() {
+        (prop(&v, "onProgress"), prop(&v, "signal"))
+    } else {
+        return Err(js_error(
+            "the second argument must be a progress callback (done, total) => boolean | void, or { onProgress, signal }",
+        ));
+    };
+    let cb = match cb {
+        cb if none(&cb) => None,
+        cb => Some(
+            cb.dyn_into::<Function>()
+                .map_err(|_| js_error("the progress callback must be a function (done, total) => boolean | void"))?,
+        ),
+    };
+    let signal = match signal {
+        s if none(&s) => None,
+        s if prop(&s, "aborted").as_bool().is_some() => Some(s),
+        _ => return Err(js_error("signal must be an AbortSignal")),
+    };
+    if signal.as_ref().is_some_and(aborted) {
+        return Err(abort_error());
+    }
+    Ok(JsTicker { cb, cancel: inner.cancel.clone(), signal })
+}
+
+/// generate and generateBatch: one batched job (the first request's foot lock for all).
+async fn generate_all(inner: &Rc<Inner>, rs: Vec<JsGenerate>, options: JsValue) -> Result<Vec<Motion>, JsValue> {
+    let lock = rs.first().and_then(|r| r.foot_lock).unwrap_or(inner.salad.foot_lock);
+    let reqs: Vec<GenerateRequest> = rs
+        .into_iter()
+        .map(|r| GenerateRequest {
+            prompt: r.prompt,
+            frames: r.frames,
+            steps: r.steps,
+            guidance: r.guidance,
+            seed: r.seed,
+        })
+        .collect();
+    let split = unconditional_fn(&options)?;
+    let mut ticker = ticker(inner, options)?;
+    let busy = start(inner)?;
+    let ms = engine::generate(&inner.salad, &reqs, lock, &mut ticker, split.as_ref()).await.map_err(salad_error)?;
+    drop(busy);
+    Ok(ms)
+}
+
+/// The most motions one generateBatch makes (memory and time grow with it).
+const MAX_BATCH: u32 = 8;
+
+/// `{ unconditional }` of generate's options: the other worker's half of guidance.
+fn unconditional_fn(options: &JsValue) -> Result<Option<Function>, JsValue> {
+    if !options.is_object() || options.is_function() {
         return Ok(None);
     }
-    v.dyn_into::<Function>()
-        .map(Some)
-        .map_err(|_| js_error("the progress callback must be a function (done, total) => boolean | void"))
+    match prop(options, "unconditional") {
+        f if f.is_undefined() || f.is_null() => Ok(None),
+        f => f.dyn_into::<Function>().map(Some).map_err(|_| {
+            js_error("option unconditional must be a function (z, dims, t, frames) => Promise<Float32Array>")
+        }),
+    }
 }
 
 #[wasm_bindgen(typescript_custom_section)]
@@ -362,10 +388,15 @@ export interface EditRequest extends GenerateRequest { edit: Edit; self_attn_fra
 export interface AttentionMap { words: string[]; parts: string[]; frames: number; data: Float32Array; }
 export interface Motion { fps: number; frames: number; joints: Float32Array; features: Float32Array; attention: AttentionMap; }
 export interface EditResult { source: Motion; edited: Motion; }
-export interface LoadProgress { phase: "download" | "build"; file?: string; loaded?: number; total?: number; }
-export interface GeneratorOptions { backend?: "auto" | "webgpu" | "cpu"; cpu?: "ndarray" | "flex"; onProgress?: (p: LoadProgress) => void; }
+export interface LoadProgress { phase: "download" | "build"; file?: string; loaded?: number; total?: number; cached?: boolean; }
+export interface GeneratorOptions { backend?: "auto" | "webgpu" | "cpu"; cpu?: "ndarray" | "flex"; cache?: boolean; onProgress?: (p: LoadProgress) => void; }
 export interface Limits { min_frames: number; max_frames: number; max_steps: number; max_guidance: number; }
 export type StepCallback = (done: number, total: number) => boolean | void;
+export interface RunOptions {
+  onProgress?: StepCallback; signal?: AbortSignal;
+  /** generate only: each step's unconditional branch from elsewhere (salad-web/worker's second worker, Generator.unconditionalVelocity). */
+  unconditional?: (z: Float32Array, dims: number[], t: number, frames: Uint32Array) => Promise<Float32Array>;
+}
 export type BodyPart = "root" | "left_leg" | "right_leg" | "spine" | "left_arm" | "right_arm" | "head" | "legs" | "arms" | "lower" | "upper";
 export interface Keep { frames?: [number, number][]; parts?: BodyPart[]; blend?: number; }
 export interface InpaintRequest { prompt: string; source: Motion; keep: Keep; steps?: number; guidance?: number; seed?: number; foot_lock?: boolean; }
@@ -379,19 +410,22 @@ pub struct Generator {
 }
 
 impl Generator {
-    async fn build(files: BTreeMap<String, Vec<u8>>, o: &Options) -> Result<Generator, JsValue> {
+    async fn build(
+        files: BTreeMap<String, Vec<u8>>,
+        checked: &BTreeSet<String>,
+        o: &Options,
+    ) -> Result<Generator, JsValue> {
         let (device, backend, reason) = choose(&o.backend, &o.cpu).await?;
         report(&o.on_progress, &[("phase", "build".into())]);
         yield_now().await;
-        let salad = Salad::from_files(&files, &device).map_err(salad_error)?;
-        let webgpu = backend == "webgpu";
+        let salad = Salad::from_checked_files(&files, checked, &device).map_err(salad_error)?;
         Ok(Generator {
             inner: Rc::new(Inner {
                 salad,
                 backend,
                 reason,
-                webgpu,
                 busy: Cell::new(false),
+                unconditional: Default::default(),
                 cancel: Rc::new(Cell::new(false)),
             }),
         })
@@ -408,48 +442,39 @@ impl Generator {
             unchecked_param_type = "Map<string, Uint8Array | ArrayBuffer> | Record<string, Uint8Array | ArrayBuffer>"
         )]
         files: JsValue,
-        #[wasm_bindgen(unchecked_param_type = "GeneratorOptions | undefined")] options: JsValue,
+        #[wasm_bindgen(unchecked_optional_param_type = "GeneratorOptions")] options: Option<JsValue>,
     ) -> Result<Generator, JsValue> {
-        let o = self::options(&options)?;
+        let o = self::options(&options.unwrap_or(JsValue::UNDEFINED))?;
         let files = files_from_js(&files)?;
-        Self::build(files, &o).await
+        Self::build(files, &BTreeSet::new(), &o).await
     }
 
     /// A generator from a bundle served at `base_url` (a folder URL such as
-    /// `"model/"`); files go through the browser's HTTP cache.
-    /// `onProgress` receives `{ phase: "download", file, loaded, total }`, then `{ phase: "build" }`.
+    /// `"model/"`). The files download in parallel and are kept in the Cache API
+    /// under their checksums (`cache: false` turns that off): a second visit reads
+    /// them from disk, offline too, and a new bundle replaces the old.
+    /// `onProgress` receives `{ phase: "download", file, loaded, total, cached }`, then `{ phase: "build" }`.
     #[wasm_bindgen(js_name = fromUrl)]
     pub async fn from_url(
         base_url: String,
-        #[wasm_bindgen(unchecked_param_type = "GeneratorOptions | undefined")] options: JsValue,
+        #[wasm_bindgen(unchecked_optional_param_type = "GeneratorOptions")] options: Option<JsValue>,
     ) -> Result<Generator, JsValue> {
-        let o = self::options(&options)?;
+        let o = self::options(&options.unwrap_or(JsValue::UNDEFINED))?;
         let base = if base_url.is_empty() || base_url.ends_with('/') { base_url } else { format!("{base_url}/") };
-        let manifest_bytes = fetch_bytes(&format!("{base}{BUNDLE_MANIFEST}"), |_| {}).await.map_err(js_error)?;
-        let manifest = BundleManifest::from_json(&manifest_bytes).map_err(salad_error)?;
-        let total: u64 = BUNDLE_FILES.iter().filter_map(|n| manifest.files.get(*n)).map(|e| e.bytes).sum();
-        let mut files = BTreeMap::new();
-        files.insert(BUNDLE_MANIFEST.to_string(), manifest_bytes);
-        let loaded = Cell::new(0u64);
-        for n in BUNDLE_FILES {
-            let cb = &o.on_progress;
-            let bytes = fetch_bytes(&format!("{base}{n}"), |k| {
-                loaded.set(loaded.get() + k as u64);
-                report(
-                    cb,
-                    &[
-                        ("phase", "download".into()),
-                        ("file", n.into()),
-                        ("loaded", (loaded.get() as f64).into()),
-                        ("total", (total as f64).into()),
-                    ],
-                );
-            })
-            .await
-            .map_err(js_error)?;
-            files.insert(n.to_string(), bytes);
+        let progress = o.on_progress.clone().map(JsValue::from).unwrap_or(JsValue::NULL);
+        let mut got = download::fetch_bundle(&base, o.cache, &progress).await?;
+        let files = std::mem::take(&mut got.files);
+        let g = Self::build(files, &got.verified, &o).await?;
+        if o.cache {
+            got.store().await;
         }
-        Self::build(files, &o).await
+        Ok(g)
+    }
+
+    /// Delete every model file `fromUrl` has cached; resolves to whether there was a cache.
+    #[wasm_bindgen(js_name = clearCache, unchecked_return_type = "Promise<boolean>")]
+    pub async fn clear_cache() -> Result<JsValue, JsValue> {
+        download::clear_cache().await
     }
 
     /// "webgpu" or "cpu".
@@ -475,37 +500,82 @@ impl Generator {
         Ok(self.inner.salad.text.tokenizer().encode(&prompt).map_err(|e| salad_error(e.into()))?.words)
     }
 
+    /// The unconditional branch of one guided step, for a generator in another worker
+    /// that passes `{ unconditional }` to generate(): latents `z` of shape `dims`
+    /// ([B, T, 7, C]) at timestep `t`, rows of `frames` latent frames → the velocity.
+    #[wasm_bindgen(js_name = unconditionalVelocity, unchecked_return_type = "Promise<Float32Array>")]
+    pub fn unconditional_velocity(&self, z: Vec<f32>, dims: Vec<u32>, t: u32, frames: Vec<u32>) -> js_sys::Promise {
+        let inner = self.inner.clone();
+        wasm_bindgen_futures::future_to_promise(async move {
+            let s = &inner.salad;
+            let frames: Vec<usize> = frames.iter().map(|&f| f as usize).collect();
+            let [b, t_max, p, c] = <[u32; 4]>::try_from(dims.as_slice())
+                .map_err(|_| js_error(format!("dims must be [B, T, 7, C], got {dims:?}")))?
+                .map(|d| d as usize);
+            if z.len() != b * t_max * p * c {
+                return Err(js_error(format!("z has {} values, dims {dims:?} need {}", z.len(), b * t_max * p * c)));
+            }
+            let v = {
+                let mut cached = inner.unconditional.borrow_mut();
+                if cached.as_ref().is_none_or(|(f, _)| *f != frames) {
+                    *cached = Some((frames.clone(), s.unconditional(&frames).map_err(salad_error)?));
+                }
+                let cond = &cached.as_ref().expect("set above").1;
+                let z =
+                    burn::tensor::Tensor::from_data(burn::tensor::TensorData::new(z, [b, t_max, p, c]), &s.device());
+                s.unconditional_velocity(z, t as usize, cond).map_err(salad_error)?
+            };
+            let v = v.into_data_async().await.map_err(|e| js_error(format!("reading the velocity failed: {e:?}")))?;
+            let v = v.convert::<f32>().try_into_vec::<f32>().map_err(|e| js_error(format!("{e:?}")))?;
+            Ok(js_sys::Float32Array::from(&v[..]).into())
+        })
+    }
+
     /// Stop the running generate() or edit() after its current step; its promise rejects with an AbortError.
     pub fn cancel(&self) {
         self.inner.cancel.set(true);
     }
 
     /// Generate one motion: `{ prompt, frames, steps = 50, guidance = 5.5, seed = 0, foot_lock = true }`.
-    /// `on_progress(done, total)` is called after every denoising step; returning `false` cancels.
+    /// The second argument is `(done, total) => …`, called after every denoising
+    /// step (returning `false` cancels), or `{ onProgress, signal }` with an `AbortSignal`.
     #[wasm_bindgen(unchecked_return_type = "Promise<Motion>")]
     pub fn generate(
         &self,
         #[wasm_bindgen(unchecked_param_type = "GenerateRequest")] request: JsValue,
-        #[wasm_bindgen(unchecked_param_type = "StepCallback | undefined")] on_progress: JsValue,
+        #[wasm_bindgen(unchecked_optional_param_type = "StepCallback | RunOptions")] on_progress: Option<JsValue>,
     ) -> js_sys::Promise {
         let inner = self.inner.clone();
         wasm_bindgen_futures::future_to_promise(async move {
             let r: JsGenerate = parse(request, "generate")?;
-            let cb = progress_fn(on_progress)?;
-            let busy = start(&inner)?;
-            let req = GenerateRequest {
-                prompt: r.prompt,
-                frames: r.frames,
-                steps: r.steps,
-                guidance: r.guidance,
-                seed: r.seed,
-            };
-            let mut ticker = JsTicker { cb, cancel: inner.cancel.clone() };
-            let _ = inner.webgpu;
-            let lock = r.foot_lock.unwrap_or(inner.salad.foot_lock);
-            let m = engine::generate(&inner.salad, &req, lock, &mut ticker).await.map_err(salad_error)?;
-            drop(busy);
-            Ok(motion_to_js(&m))
+            let ms = generate_all(&inner, vec![r], on_progress.unwrap_or(JsValue::UNDEFINED)).await?;
+            Ok(motion_to_js(&ms[0]))
+        })
+    }
+
+    /// Several motions in one batch, e.g. four seeds of one prompt to pick from:
+    /// `[{ prompt, frames, seed, … }, …]` sharing `steps` and `guidance` (prompts,
+    /// lengths and seeds may differ; the first request's `foot_lock` holds for all).
+    /// Each motion equals its own `generate`. Options as `generate`'s.
+    #[wasm_bindgen(js_name = generateBatch, unchecked_return_type = "Promise<Motion[]>")]
+    pub fn generate_batch(
+        &self,
+        #[wasm_bindgen(unchecked_param_type = "GenerateRequest[]")] requests: JsValue,
+        #[wasm_bindgen(unchecked_optional_param_type = "StepCallback | RunOptions")] on_progress: Option<JsValue>,
+    ) -> js_sys::Promise {
+        let inner = self.inner.clone();
+        wasm_bindgen_futures::future_to_promise(async move {
+            let list: Array =
+                requests.dyn_into().map_err(|_| js_error("generateBatch takes an array of generate requests"))?;
+            if list.length() == 0 || list.length() > MAX_BATCH {
+                return Err(js_error(format!("generateBatch takes 1 to {MAX_BATCH} requests, got {}", list.length())));
+            }
+            let mut rs = Vec::new();
+            for (i, v) in list.iter().enumerate() {
+                rs.push(parse(v, &format!("generateBatch (request {i})"))?);
+            }
+            let ms = generate_all(&inner, rs, on_progress.unwrap_or(JsValue::UNDEFINED)).await?;
+            Ok(ms.iter().map(motion_to_js).collect::<Array>().into())
         })
     }
 
@@ -517,12 +587,12 @@ impl Generator {
     pub fn edit(
         &self,
         #[wasm_bindgen(unchecked_param_type = "EditRequest")] request: JsValue,
-        #[wasm_bindgen(unchecked_param_type = "StepCallback | undefined")] on_progress: JsValue,
+        #[wasm_bindgen(unchecked_optional_param_type = "StepCallback | RunOptions")] on_progress: Option<JsValue>,
     ) -> js_sys::Promise {
         let inner = self.inner.clone();
         wasm_bindgen_futures::future_to_promise(async move {
             let r: JsEdit = parse(request, "edit")?;
-            let cb = progress_fn(on_progress)?;
+            let mut ticker = ticker(&inner, on_progress.unwrap_or(JsValue::UNDEFINED))?;
             let busy = start(&inner)?;
             let req = EditRequest {
                 source: GenerateRequest {
@@ -535,7 +605,6 @@ impl Generator {
                 edit: r.edit,
                 self_attn_fraction: r.self_attn_fraction,
             };
-            let mut ticker = JsTicker { cb, cancel: inner.cancel.clone() };
             let lock = r.foot_lock.unwrap_or(inner.salad.foot_lock);
             let (s, e) = engine::edit(&inner.salad, &req, lock, &mut ticker).await.map_err(salad_error)?;
             drop(busy);

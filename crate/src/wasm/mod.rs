@@ -6,6 +6,7 @@
 //! Every failure reaches JavaScript as an `Error` with a message; nothing
 //! panics on bad input, and the panic hook prints any bug to the console.
 
+mod download;
 pub mod edits;
 pub mod engine;
 pub mod generator;
