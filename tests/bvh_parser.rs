@@ -4,6 +4,7 @@
 
 #![cfg(not(target_arch = "wasm32"))]
 
+mod common;
 use salad::bvh::{gunzip_if_compressed, parse};
 use std::path::PathBuf;
 
@@ -29,6 +30,7 @@ fn channel(c: bvh_anim::ChannelType) -> parse::Channel {
 
 #[test]
 fn reads_the_shared_files_as_bvh_anim_did() {
+    let Some(_) = common::shared_file("") else { return };
     let mut seen = 0;
     for dir in ["bandai-namco/dataset-1/data", "bandai-namco/dataset-2/data", "cmu/bvh", "cmu/iclone-bvh"] {
         let d = shared(dir);
@@ -80,7 +82,7 @@ fn malformed_files_name_the_line() {
         (good[..good.find("End Site").unwrap()].to_string(), "the file ends where JOINT, End Site or }"),
         ("HIERARCHY\nMOTION\n".to_string(), "no ROOT joint"),
     ] {
-        let e = parse::parse(&bad).unwrap_err();
+        let e = parse::parse(&bad).unwrap_err().to_string();
         assert!(e.contains(says), "{says:?} not in {e:?}");
     }
 }

@@ -3,6 +3,7 @@
 // Native only: the browser suite is tests/browser/main.rs.
 #![cfg(not(target_arch = "wasm32"))]
 
+mod common;
 use salad::data::builder::build;
 use salad::data::captions::CaptionParts;
 use salad::data::loader::{label_of, load_labels, load_split};
@@ -59,6 +60,7 @@ fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn builds_deterministically_and_reports_bad_takes() {
+    let Some(_) = common::shared_file("") else { return };
     let mut takes = some_takes();
     assert!(takes.len() >= 20);
     // A malformed BVH, an unknown skeleton, a clip that is too short, a missing file.
@@ -144,10 +146,10 @@ fn builds_deterministically_and_reports_bad_takes() {
     let n = bytes.len();
     bytes[n - 4..].copy_from_slice(&f32::NAN.to_le_bytes());
     std::fs::write(&victim, &bytes).unwrap();
-    let e = load_split(&a, "all", 1).unwrap_err();
+    let e = load_split(&a, "all", 1).unwrap_err().to_string();
     assert!(e.contains(&wave.name) && e.contains("NaN"), "{e}");
     std::fs::remove_file(&victim).unwrap();
-    let e = load_split(&a, "all", 1).unwrap_err();
+    let e = load_split(&a, "all", 1).unwrap_err().to_string();
     assert!(e.contains(&wave.name), "{e}");
     for d in [a, b, junk] {
         std::fs::remove_dir_all(d).unwrap();
@@ -156,6 +158,7 @@ fn builds_deterministically_and_reports_bad_takes() {
 
 #[test]
 fn a_take_that_begins_with_its_rest_pose_loses_that_frame() {
+    let Some(_) = common::shared_file("") else { return };
     // cmu-mocap's 74_04 stores one frame with every rotation at zero, turned 180° from
     // the take, before the motion: kept, it gave the VAE an input 166 σ out.
     let take = all_clips(&shared())

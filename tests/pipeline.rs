@@ -4,6 +4,7 @@
 // Native only: the browser suite is tests/browser/main.rs.
 #![cfg(not(target_arch = "wasm32"))]
 
+mod common;
 use burn::tensor::Device;
 use salad::denoiser::DenoiserConfig;
 use salad::diffusion::NoiseSchedule;
@@ -55,6 +56,7 @@ fn none() -> impl FnMut(usize, usize) -> bool {
 
 #[test]
 fn same_seed_same_motion_and_shapes() {
+    let Some(_) = common::text_encoder() else { return };
     let m = model();
     let a = m.generate(&req("a person walks forward"), &mut none()).unwrap();
     let b = m.generate(&req("a person walks forward"), &mut none()).unwrap();
@@ -81,6 +83,7 @@ fn foot_steps(m: &salad::pipeline::Motion) -> Vec<f32> {
 
 #[test]
 fn the_foot_lock_holds_planted_feet_and_keeps_the_poses() {
+    let Some(_) = common::text_encoder() else { return };
     let base = model();
     // Contact labels decode near 1 (planted) with these statistics, so the lock engages everywhere.
     let (mut mean, mut std) = (vec![0.0; 263], vec![1.0; 263]);
@@ -124,6 +127,7 @@ fn max_diff(a: &[f32], b: &[f32]) -> f32 {
 
 #[test]
 fn a_batch_equals_its_single_generations() {
+    let Some(_) = common::text_encoder() else { return };
     let m = model();
     let rs = [
         GenerateRequest { frames: 56, seed: 3, ..req("a person waves with the left hand") },
@@ -149,6 +153,7 @@ fn a_batch_equals_its_single_generations() {
 
 #[test]
 fn bad_arguments_are_errors() {
+    let Some(_) = common::text_encoder() else { return };
     let m = model();
     let bad = |r: GenerateRequest| m.generate(&r, &mut none()).unwrap_err().to_string();
     assert!(bad(GenerateRequest { frames: 42, ..req("walk") }).contains("multiple of 4"));
@@ -175,6 +180,7 @@ fn bad_arguments_are_errors() {
 
 #[test]
 fn cancelling_stops_the_generation() {
+    let Some(_) = common::text_encoder() else { return };
     let m = model();
     let mut calls = 0;
     let r = m.generate(&req("a person walks"), &mut |i: usize, _: usize| {
@@ -189,6 +195,7 @@ fn cancelling_stops_the_generation() {
 /// and the source branch of an edit is plain generation of the source.
 #[test]
 fn edits_reduce_to_generation() {
+    let Some(_) = common::text_encoder() else { return };
     let m = model();
     let plain = m.generate(&req("a person waves the right hand"), &mut none()).unwrap();
     let close = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
@@ -241,6 +248,7 @@ fn edits_reduce_to_generation() {
 
 #[test]
 fn bundles_round_trip_and_refuse_damaged_files() {
+    let Some(_) = common::text_encoder() else { return };
     let m = model();
     let dir = std::env::temp_dir().join(format!("salad-bundle-{}", std::process::id()));
     let mut files = std::collections::BTreeMap::new();
@@ -410,6 +418,7 @@ fn denoiser_training_learns_resumes_and_fine_tunes() {
 /// `get_word_inds` does for a word given as text; a word split into pieces gives all of them.
 #[test]
 fn reweighting_takes_every_occurrence_and_piece_of_the_word() {
+    let Some(_) = common::text_encoder() else { return };
     let tok = model().text.tokenizer();
     let t = tok.encode("a person raises the right hand, then the right foot").unwrap();
     let right = salad::pipeline::word_tokens(&t, "RIGHT").unwrap();
@@ -446,6 +455,7 @@ fn every_surface_defaults_to_the_papers_source_share() {
 /// with the generator still usable after.
 #[test]
 fn inpainting_keeps_the_chosen_tokens_and_refuses_bad_keep_sets() {
+    let Some(_) = common::text_encoder() else { return };
     use salad::pipeline::{InpaintRequest, Keep};
     let m = model();
     let r = GenerateRequest { frames: 48, ..req("a person walks forward") };
@@ -478,8 +488,11 @@ fn inpainting_keeps_the_chosen_tokens_and_refuses_bad_keep_sets() {
     assert!(m.inpaint(z, &r44, &mut none()).is_ok());
     std::fs::write(dir.join("bad.bvh"), "HIERARCHY\nROOT Hips\n{\n").unwrap();
     let e = salad::data::convert::motion_file_features(&dir.join("bad.bvh")).unwrap_err();
-    assert!(e.contains("bad.bvh"), "{e}");
-    assert!(salad::data::convert::motion_file_features(&dir.join("walk.txt")).unwrap_err().contains(".bvh or a .npy"));
+    assert!(matches!(e, salad::data::DataError::Bvh(_)), "{e:?}");
+    let e = e.to_string();
+    assert!(e.contains("bad.bvh") && e.contains("line 3"), "{e}");
+    let e = salad::data::convert::motion_file_features(&dir.join("walk.txt")).unwrap_err().to_string();
+    assert!(e.contains(".bvh or a .npy"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
     // Bad keep sets and a source of the wrong length are errors.
     let err = |keep: Keep, z| inpaint(keep, z).unwrap_err().to_string();
@@ -494,6 +507,7 @@ fn inpainting_keeps_the_chosen_tokens_and_refuses_bad_keep_sets() {
 /// with progress over every window; bad timelines are errors.
 #[test]
 fn timelines_make_long_motions() {
+    let Some(_) = common::text_encoder() else { return };
     use salad::pipeline::{Segment, TimelineRequest};
     let m = model();
     let seg = |p: &str, start: f64, end: f64| Segment { prompt: p.into(), start, end };
@@ -539,6 +553,7 @@ fn timelines_make_long_motions() {
 /// is its own inverse; a motion without features is an error.
 #[test]
 fn reflecting_mirrors_the_joints_exactly() {
+    let Some(_) = common::text_encoder() else { return };
     let m = model();
     let a = m.generate(&req("a person waves the right hand"), &mut none()).unwrap();
     let r = m.reflect(&a).unwrap();
@@ -566,6 +581,7 @@ fn values<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
 /// batched job's latents and attention, rows of different lengths included.
 #[test]
 fn the_unconditional_branch_apart_gives_the_batched_steps() {
+    let Some(_) = common::text_encoder() else { return };
     use salad::pipeline::Job;
     let m = model();
     let rs = [req("a person walks forward"), GenerateRequest { frames: 48, seed: 3, ..req("a person jumps") }];

@@ -5,6 +5,7 @@
 // Native only: the browser suite is tests/browser/main.rs.
 #![cfg(not(target_arch = "wasm32"))]
 
+mod common;
 use salad::bvh::BvhMotion;
 use salad::data::amc::read_files;
 use salad::data::retarget::{detect_rig, resample};
@@ -76,22 +77,26 @@ fn check_motion(m: &BvhMotion, path: &str, rig: &str, fps: Option<f64>) {
 
 #[test]
 fn bandai_dataset1() {
+    let Some(_) = common::shared_file("") else { return };
     check("bandai-namco/dataset-1/data/dataset-1_walk_normal_001.bvh.gz", "bandai-namco", None);
     check("bandai-namco/dataset-1/data/dataset-1_bow_old_001.bvh.gz", "bandai-namco", None);
 }
 
 #[test]
 fn bandai_dataset2() {
+    let Some(_) = common::shared_file("") else { return };
     check("bandai-namco/dataset-2/data/dataset-2_wave-left-hand_elderly_001.bvh.gz", "bandai-namco", None);
 }
 
 #[test]
 fn cmu_motionbuilder_rig() {
+    let Some(_) = common::shared_file("") else { return };
     check("cmu/bvh/02_01.bvh.gz", "cmu-motionbuilder", Some(120.0));
 }
 
 #[test]
 fn cmu_asf_rigs() {
+    let Some(_) = common::shared_file("") else { return };
     check("cmu/bvh/16_01.bvh.gz", "cmu-asf", Some(120.0));
     check("cmu/bvh/75_17.bvh.gz", "cmu-asf-named", Some(60.0));
 }
@@ -100,12 +105,13 @@ fn cmu_asf_rigs() {
 fn unknown_rig_is_an_error() {
     let text = "HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n End Site\n {\n  OFFSET 0 1 0\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.1\n0 0 0\n";
     let m = salad::bvh::read_bytes(text.as_bytes()).unwrap();
-    let e = detect_rig(&m).unwrap_err();
-    assert!(e.contains("unknown skeleton"), "{e}");
+    let e = detect_rig(&m).unwrap_err().to_string();
+    assert!(e.contains("unknown skeleton") && e.contains("2 nodes: a, a/End"), "{e}");
 }
 
 #[test]
 fn vicon_asf_amc_rig() {
+    let Some(_) = common::shared_file("") else { return };
     for (amc, asf) in [
         ("hdm05/HDM_bd_squat1Reps_001_120.amc.gz", "hdm05/HDM_bd.asf"),
         ("cmu/amc/02_05.amc.gz", "cmu/amc/02.asf"),
@@ -122,6 +128,7 @@ fn vicon_asf_amc_rig() {
 /// be dropped by `leading_rest_frames` in any case).
 #[test]
 fn cc_base_rig_and_its_first_frames() {
+    let Some(_) = common::shared_file("") else { return };
     for take in ["05_02", "06_02", "06_15"] {
         let path = format!("cmu/iclone-bvh/{take}.bvh.gz");
         check(&path, "cc-base", Some(60.0));
@@ -147,6 +154,7 @@ fn cc_base_rig_and_its_first_frames() {
 /// HDM05 clips read from ASF/AMC, measured as the data's README reports them.
 #[test]
 fn asf_amc_reader_on_hdm05_clips() {
+    let Some(_) = common::shared_file("") else { return };
     let height = |m: &BvhMotion, node: &str| -> Vec<f64> {
         let floor = m.positions.iter().flatten().map(|p| p[1]).fold(f64::INFINITY, f64::min);
         let i = m.node(node).unwrap();
@@ -177,6 +185,7 @@ fn asf_amc_reader_on_hdm05_clips() {
 
 #[test]
 fn malformed_amc_names_file_and_line() {
+    let Some(_) = common::shared_file("") else { return };
     let asf = std::fs::read(shared("hdm05/HDM_bd.asf")).unwrap();
     let good = "#!OML:ASF x\n:FULLY-SPECIFIED\n:DEGREES\n1\nroot 0 17 0 0 0 0\nlowerback 1 2\n";
     let e =

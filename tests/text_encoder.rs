@@ -7,6 +7,7 @@
 // Native only: the browser suite is tests/browser/main.rs.
 #![cfg(not(target_arch = "wasm32"))]
 
+mod common;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -113,6 +114,7 @@ fn check_against_fixture(enc: &TextEncoder) -> f32 {
 
 #[test]
 fn hidden_states_match_numpy_reference_on_flex() {
+    let Some(_) = common::text_encoder() else { return };
     let worst = check_against_fixture(encoder());
     println!("flex: worst |rust - numpy| = {worst:.2e}");
     assert!(worst < PARITY, "worst difference {worst} ≥ {PARITY}");
@@ -121,6 +123,7 @@ fn hidden_states_match_numpy_reference_on_flex() {
 #[test]
 #[allow(deprecated)]
 fn hidden_states_match_numpy_reference_on_ndarray() {
+    let Some(_) = common::text_encoder() else { return };
     let enc = TextEncoder::from_dir(&weights_dir(), &Device::ndarray()).unwrap();
     let worst = check_against_fixture(&enc);
     println!("ndarray: worst |rust - numpy| = {worst:.2e}");
@@ -129,6 +132,7 @@ fn hidden_states_match_numpy_reference_on_ndarray() {
 
 #[test]
 fn batched_prompts_equal_single_prompts() {
+    let Some(_) = common::text_encoder() else { return };
     let enc = encoder();
     let prompts = [
         "a person walks forward and then turns around.",
@@ -152,6 +156,7 @@ fn batched_prompts_equal_single_prompts() {
 
 #[test]
 fn sentence_embeddings_rank_paraphrase_above_unrelated() {
+    let Some(_) = common::text_encoder() else { return };
     let enc = encoder();
     let fx = fixture();
     let texts: Vec<&str> = fx["sentences"].as_array().unwrap().iter().map(|s| s["text"].as_str().unwrap()).collect();
@@ -174,6 +179,7 @@ fn sentence_embeddings_rank_paraphrase_above_unrelated() {
 
 #[test]
 fn half_precision_weights_stay_close_to_float32() {
+    let Some(_) = common::text_encoder() else { return };
     let (dir, manifest) = served_dir();
     let f16_size = std::fs::metadata(dir.join(WEIGHTS_F16_FILE)).unwrap().len();
     let f32_size = std::fs::metadata(weights_dir().join(WEIGHTS_F32_FILE)).unwrap().len();
@@ -216,6 +222,7 @@ fn half_precision_weights_stay_close_to_float32() {
 
 #[test]
 fn checksums_and_corrupt_files_are_clear_errors() {
+    let Some(_) = common::text_encoder() else { return };
     let (dir, _) = served_dir();
     let dev = Device::flex();
     let (m, w, t) =
@@ -265,6 +272,7 @@ fn checksums_and_corrupt_files_are_clear_errors() {
 
 #[test]
 fn converter_writes_f16_without_unused_tensors() {
+    let Some(_) = common::text_encoder() else { return };
     let (dir, manifest) = served_dir();
     let w = read(&dir.join(WEIGHTS_F16_FILE));
     let st = SafeTensors::parse(&w).unwrap();
@@ -281,6 +289,7 @@ fn converter_writes_f16_without_unused_tensors() {
 
 #[test]
 fn tokenizer_lower_cases_and_aligns_words() {
+    let Some(_) = common::text_encoder() else { return };
     let tok = encoder().tokenizer();
     let t = tok.encode("A Man JUMPS up and down!").unwrap();
     assert_eq!(t.ids, tok.encode("a man jumps up and down!").unwrap().ids, "the normalizer lower-cases");
@@ -299,6 +308,7 @@ fn tokenizer_lower_cases_and_aligns_words() {
 
 #[test]
 fn tokenizer_rejects_empty_and_too_long_prompts() {
+    let Some(_) = common::text_encoder() else { return };
     let tok = encoder().tokenizer();
     for empty in ["", "   ", "\n\t ", "\u{0007}\u{0000}"] {
         assert_eq!(tok.encode(empty).unwrap_err(), TextError::EmptyPrompt, "{empty:?}");
@@ -317,6 +327,7 @@ fn tokenizer_rejects_empty_and_too_long_prompts() {
 
 #[test]
 fn tokenizer_handles_non_ascii_emoji_and_long_words() {
+    let Some(_) = common::text_encoder() else { return };
     let tok = encoder().tokenizer();
     let unk = 100;
     // Accents are stripped, as the uncased model expects.
@@ -351,6 +362,7 @@ fn tokenizer_handles_non_ascii_emoji_and_long_words() {
 
 #[test]
 fn feature_cache_round_trips_and_matches_the_encoder() {
+    let Some(_) = common::text_encoder() else { return };
     let enc = encoder();
     let long = vec!["walk"; 90].join(" ");
     let captions = ["a person walks forward.", "a man jumps.", "a person walks forward.", "", long.as_str()];

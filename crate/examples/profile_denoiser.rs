@@ -33,18 +33,18 @@ fn time(name: &str, reps: usize, mut f: impl FnMut()) {
     println!("{name:<44} {:8.3} ms median {:8.3} ms min", ms[reps / 2], ms[0]);
 }
 
-fn main() -> Result<(), String> {
+fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let cfg = DenoiserConfig::preset(args.first().map_or("paper", |s| s)).map_err(|e| e.to_string())?;
+    let cfg = DenoiserConfig::preset(args.first().map_or("paper", |s| s))?;
     #[allow(deprecated)]
     let dev = match args.get(1).map(|s| s.as_str()) {
         Some("ndarray") => Device::ndarray(),
         None | Some("flex") => Device::flex(),
-        Some(b) => return Err(format!("unknown backend {b:?}: flex or ndarray")),
+        Some(b) => return Err(format!("unknown backend {b:?}: flex or ndarray").into()),
     };
     let (b, t, j, d, l) = (2, 49, 7, cfg.dim, 16);
     let normal = Distribution::Normal(0.0, 1.0);
-    let net = cfg.init(&dev).map_err(|e| e.to_string())?;
+    let net = cfg.init(&dev)?;
     let cond = Conditioning {
         text: Tensor::random([b, l, cfg.text_dim], normal, &dev),
         text_lengths: vec![2, l],

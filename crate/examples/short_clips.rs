@@ -21,13 +21,13 @@ fn crop(f: &Features, start: usize, n: usize) -> Features {
     Features { dim: f.dim, data: f.data[start * f.dim..(start + n) * f.dim].to_vec() }
 }
 
-fn main() -> Result<(), String> {
+fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let vae_path = PathBuf::from(args.first().ok_or("usage: short_clips VAE_WEIGHTS [DATASET] [SHARED_DATA]")?);
     let dataset = PathBuf::from(args.get(1).map_or("data/mocap", String::as_str));
     let shared = PathBuf::from(args.get(2).map_or("../shared/data", String::as_str));
     let device = burn::tensor::Device::flex();
-    let vae = Vae::load_weights(&vae_path, &device).map_err(|e| e.to_string())?;
+    let vae = Vae::load_weights(&vae_path, &device)?;
     let norm = load_normalizer(&dataset)?;
     let (mut sum_a, mut sum_b, mut frames, mut takes) = (0.0, 0.0, 0usize, 0usize);
     let mut by_len = std::collections::BTreeMap::<usize, (f64, f64, usize)>::new();
@@ -40,12 +40,12 @@ fn main() -> Result<(), String> {
         let n = raw.frames() / 4 * 4;
         let raw = crop(&raw, 0, n);
         // (a) As it is.
-        let ra = reconstruct(&vae, &raw, &norm).map_err(|e| e.to_string())?;
+        let ra = reconstruct(&vae, &raw, &norm)?;
         let (ea, _) = mpjpe_mm(&ra, &raw, 22);
         // (b) Padded as the builder pads: the take's frames start after `before` held ones.
         let (padded, missing) = pad_short(&joints);
         let (pf, _) = process_file(&HUMANML3D, &padded, FEET_THRESHOLD)?;
-        let rb = reconstruct(&vae, &pf, &norm).map_err(|e| e.to_string())?;
+        let rb = reconstruct(&vae, &pf, &norm)?;
         let before = missing / 2;
         let (eb, _) = mpjpe_mm(&crop(&rb, before, n), &crop(&pf, before, n), 22);
         sum_a += ea * n as f64;

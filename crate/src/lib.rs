@@ -4,7 +4,7 @@
 //! The folders follow the paper's parts: the skeleton and the motion
 //! representation, BVH input and output, the dataset pipeline, and rendering.
 
-#[cfg(not(target_arch = "wasm32"))]
+#[cfg(feature = "train")]
 pub mod backprop;
 pub mod bvh;
 pub mod data;
@@ -19,6 +19,8 @@ pub mod render;
 pub mod skeleton;
 pub mod store;
 pub mod text;
+#[cfg(feature = "train")]
+pub mod training;
 pub mod vae;
 #[cfg(target_arch = "wasm32")]
 pub mod wasm;

@@ -294,6 +294,7 @@ mod tests {
     }
 
     #[test]
+    #[cfg(feature = "train")]
     fn under_autodiff_gelu_keeps_its_gradient() {
         let device = Device::flex().autodiff();
         let x = Tensor::<1>::from_data(TensorData::new(vec![-1.0f32, 0.0, 2.0], [3]), &device).require_grad();

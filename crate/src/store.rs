@@ -7,9 +7,29 @@
 
 use serde::{de::DeserializeOwned, Serialize};
 
+/// What was wrong with a weights file; `what` names its kind (VAE, denoiser, evaluator).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StoreError {
+    #[error("not a {what} weights file (bad magic number)")]
+    Magic { what: String },
+    #[error("{what} weights of format version {found}; this build reads version {expected}")]
+    Version { what: String, found: u32, expected: u32 },
+    #[error("{what} weights file is truncated ({part})")]
+    Truncated { what: String, part: &'static str },
+    #[error("{what} weights file has a corrupt config: {message}")]
+    Config { what: String, message: String },
+    #[error("the weights do not fit this {what}: {message}")]
+    Mismatch { what: String, message: String },
+    #[error("the {what} parameters are corrupt: {message}")]
+    Corrupt { what: String, message: String },
+    /// burn-store could not write the parameters.
+    #[error("writing parameters: {0}")]
+    Write(String),
+}
+
 /// Pack a config and a parameter record.
-pub fn pack(magic: &[u8; 8], version: u32, config: &impl Serialize, record: &[u8]) -> Result<Vec<u8>, String> {
-    let json = serde_json::to_vec(config).map_err(|e| e.to_string())?;
+pub fn pack(magic: &[u8; 8], version: u32, config: &impl Serialize, record: &[u8]) -> Result<Vec<u8>, StoreError> {
+    let json = serde_json::to_vec(config).map_err(|e| StoreError::Write(e.to_string()))?;
     let mut out = Vec::with_capacity(16 + json.len() + record.len());
     out.extend_from_slice(magic);
     out.extend_from_slice(&version.to_le_bytes());
@@ -26,20 +46,24 @@ pub fn unpack<'a, C: DeserializeOwned>(
     version: u32,
     bytes: &'a [u8],
     what: &str,
-) -> Result<(C, &'a [u8]), String> {
+) -> Result<(C, &'a [u8]), StoreError> {
+    let what = what.to_string();
     if bytes.len() < 16 || &bytes[..8] != magic {
-        return Err(format!("not a {what} weights file (bad magic number)"));
+        return Err(StoreError::Magic { what });
     }
-    let v = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
-    if v != version {
-        return Err(format!("{what} weights of format version {v}; this build reads version {version}"));
+    let found = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
+    if found != version {
+        return Err(StoreError::Version { what, found, expected: version });
     }
     let n = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
-    let json = bytes.get(16..16 + n).ok_or(format!("{what} weights file is truncated (config cut off)"))?;
-    let config = serde_json::from_slice(json).map_err(|e| format!("{what} weights file has a corrupt config: {e}"))?;
+    let Some(json) = bytes.get(16..16 + n) else {
+        return Err(StoreError::Truncated { what, part: "config cut off" });
+    };
+    let config =
+        serde_json::from_slice(json).map_err(|e| StoreError::Config { what: what.clone(), message: e.to_string() })?;
     let record = &bytes[16 + n..];
     if record.is_empty() {
-        return Err(format!("{what} weights file is truncated (no parameters)"));
+        return Err(StoreError::Truncated { what, part: "no parameters" });
     }
     Ok((config, record))
 }
@@ -51,40 +75,48 @@ pub fn unpack<'a, C: DeserializeOwned>(
 pub fn params_to_bytes<M: burn_store::ModuleSnapshot>(
     model: &M,
     dtype: burn::tensor::DType,
-) -> Result<Vec<u8>, String> {
+) -> Result<Vec<u8>, StoreError> {
     let mut store = burn_store::SafetensorsStore::from_bytes(None)
         .clear_metadata()
         .metadata("producer", concat!("salad-web ", env!("CARGO_PKG_VERSION"), " (burn-store)"))
         .with_to_adapter(burn_store::FloatCastAdapter::to(dtype));
-    model.save_into(&mut store).map_err(|e| e.to_string())?;
-    store.get_bytes().map_err(|e| e.to_string())
+    model.save_into(&mut store).map_err(|e| StoreError::Write(e.to_string()))?;
+    store.get_bytes().map_err(|e| StoreError::Write(e.to_string()))
 }
 
 /// Loads parameters written by [`params_to_bytes`] (any float dtype) into
 /// `model` as float32; every parameter must come from the file and every
 /// tensor of the file must be used, so a file of another model is an error.
-pub fn params_from_bytes<M: burn_store::ModuleSnapshot>(model: &mut M, bytes: &[u8], what: &str) -> Result<(), String> {
+pub fn params_from_bytes<M: burn_store::ModuleSnapshot>(
+    model: &mut M,
+    bytes: &[u8],
+    what: &str,
+) -> Result<(), StoreError> {
     let mut store = burn_store::SafetensorsStore::from_bytes(Some(bytes.to_vec()))
         .with_from_adapter(burn_store::FloatCastAdapter::to(burn::tensor::DType::F32))
         .allow_partial(true);
     let r = model.load_from(&mut store).map_err(|e| {
         let m = e.to_string();
         let short: String = m.chars().take(240).collect();
+        let what = what.to_string();
         if m.contains("Mismatch") {
-            format!("the weights do not fit this {what}: {short}…")
+            StoreError::Mismatch { what, message: format!("{short}…") }
         } else {
-            format!("the {what} parameters are corrupt: {short}")
+            StoreError::Corrupt { what, message: short }
         }
     })?;
     if !r.errors.is_empty() || !r.missing.is_empty() || !r.unused.is_empty() {
         let missing: Vec<&str> = r.missing.iter().map(|(p, _)| p.as_str()).collect();
-        return Err(format!(
-            "the weights do not fit this {what}: {} errors {:?}, missing {:?}, unexpected {:?}",
-            r.errors.len(),
-            r.errors.iter().take(3).map(|e| e.to_string()).collect::<Vec<_>>(),
-            missing.iter().take(5).collect::<Vec<_>>(),
-            r.unused.iter().take(5).collect::<Vec<_>>()
-        ));
+        return Err(StoreError::Mismatch {
+            what: what.to_string(),
+            message: format!(
+                "{} errors {:?}, missing {:?}, unexpected {:?}",
+                r.errors.len(),
+                r.errors.iter().take(3).map(|e| e.to_string()).collect::<Vec<_>>(),
+                missing.iter().take(5).collect::<Vec<_>>(),
+                r.unused.iter().take(5).collect::<Vec<_>>()
+            ),
+        });
     }
     Ok(())
 }

@@ -510,3 +510,38 @@ async fn text_encoder_matches_native() {
         .unwrap_err();
     assert!(e.to_string().to_lowercase().contains("sha") || e.to_string().contains("checksum"), "{e}");
 }
+
+/// The module's memory after 100 generations (and a bad request every tenth) is
+/// where ten generations left it: nothing a generation or an error allocates
+/// outlives it. Wasm memory only grows, so growth is what a leak would show.
+#[wasm_bindgen_test]
+async fn memory_stays_flat_over_100_generations() {
+    let g = generator("cpu").await.unwrap();
+    let bytes = || {
+        let memory: js_sys::WebAssembly::Memory = wasm_bindgen::memory().unchecked_into();
+        memory.buffer().unchecked_into::<js_sys::ArrayBuffer>().byte_length() as f64
+    };
+    let once = |seed: u32| {
+        let req = format!(r#"{{"prompt":"a person walks forward","frames":40,"steps":2,"guidance":5,"seed":{seed}}}"#);
+        g.generate(js(&req), None)
+    };
+    for seed in 0..10 {
+        run(once(seed)).await.unwrap();
+    }
+    let warm = bytes();
+    for seed in 10..110 {
+        let m = run(once(seed)).await.unwrap();
+        assert_eq!(get(&m, "frames").as_f64(), Some(40.0));
+        if seed % 10 == 0 {
+            let bad = r#"{"prompt":"a person walks","frames":41,"steps":2,"seed":1}"#;
+            assert!(run(g.generate(js(bad), None)).await.is_err());
+        }
+    }
+    let after = bytes();
+    wasm_bindgen_test::console_log!(
+        "wasm memory: {:.1} MB after 10 generations, {:.1} MB after 110",
+        warm / 1e6,
+        after / 1e6
+    );
+    assert!(after <= warm + 2.0 * 1024.0 * 1024.0, "memory grew from {warm} to {after} bytes over 100 generations");
+}

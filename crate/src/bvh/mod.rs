@@ -13,7 +13,29 @@ pub use write::{write_bvh, ExportError, BVH_UNITS_PER_METRE};
 
 use crate::motion::quat::*;
 use std::io::Read;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// Why a BVH file could not be read; the syntax errors carry their line.
+#[derive(Debug, thiserror::Error)]
+pub enum BvhError {
+    #[error("{}: {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+    /// A read error of a file, with its path (`read_file`).
+    #[error("{}: {source}", path.display())]
+    InFile { path: PathBuf, source: Box<BvhError> },
+    #[error("bad gzip data: {0}")]
+    Gzip(std::io::Error),
+    #[error("malformed BVH: not UTF-8 text ({0})")]
+    NotUtf8(std::str::Utf8Error),
+    #[error("malformed BVH: line {line}: {message}")]
+    Syntax { line: usize, message: String },
+    #[error("malformed BVH: no frames")]
+    NoFrames,
+    #[error("malformed BVH: frame {frame} has {found} values, expected {expected}")]
+    FrameLength { frame: usize, found: usize, expected: usize },
+    #[error("frame {frame}: non-finite value for joint {joint}")]
+    NotFinite { frame: usize, joint: String },
+}
 
 /// A BVH file read into a joint tree and per-frame global positions, in the
 /// file's own units. End sites are extra leaf nodes named `<joint>/End`.
@@ -37,32 +59,32 @@ impl BvhMotion {
 }
 
 /// Read a BVH file; `.gz` content is recognised by its magic bytes.
-pub fn read_file(path: &Path) -> Result<BvhMotion, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    read_bytes(&bytes).map_err(|e| format!("{}: {e}", path.display()))
+pub fn read_file(path: &Path) -> Result<BvhMotion, BvhError> {
+    let bytes = std::fs::read(path).map_err(|source| BvhError::Io { path: path.into(), source })?;
+    read_bytes(&bytes).map_err(|e| BvhError::InFile { path: path.into(), source: Box::new(e) })
 }
 
 /// The bytes of a file that may be gzip-compressed, recognised by its magic bytes
 /// (the shared data's motion files are `*.gz`; uploads may be either).
-pub fn gunzip_if_compressed(bytes: &[u8]) -> Result<std::borrow::Cow<'_, [u8]>, String> {
+pub fn gunzip_if_compressed(bytes: &[u8]) -> Result<std::borrow::Cow<'_, [u8]>, BvhError> {
     if !bytes.starts_with(&[0x1f, 0x8b]) {
         return Ok(std::borrow::Cow::Borrowed(bytes));
     }
     let mut out = Vec::new();
-    flate2::read::GzDecoder::new(bytes).read_to_end(&mut out).map_err(|e| format!("bad gzip data: {e}"))?;
+    flate2::read::GzDecoder::new(bytes).read_to_end(&mut out).map_err(BvhError::Gzip)?;
     Ok(std::borrow::Cow::Owned(out))
 }
 
-pub fn read_bytes(bytes: &[u8]) -> Result<BvhMotion, String> {
+pub fn read_bytes(bytes: &[u8]) -> Result<BvhMotion, BvhError> {
     let text = gunzip_if_compressed(bytes)?;
-    let text = std::str::from_utf8(&text).map_err(|e| format!("malformed BVH: not UTF-8 text ({e})"))?;
+    let text = std::str::from_utf8(&text).map_err(BvhError::NotUtf8)?;
     forward_kinematics(&parse::parse(text)?)
 }
 
 /// Global positions of every joint and end site in every frame. A joint's
 /// position channels replace its OFFSET (as in the Bandai Namco files);
 /// rotation channels compose in the order listed (first = outermost).
-fn forward_kinematics(bvh: &parse::Parsed) -> Result<BvhMotion, String> {
+fn forward_kinematics(bvh: &parse::Parsed) -> Result<BvhMotion, BvhError> {
     let joints = &bvh.joints;
     let num_channels: usize = joints.iter().map(|j| j.channels.len()).sum();
     let mut names = Vec::new();
@@ -91,13 +113,13 @@ fn forward_kinematics(bvh: &parse::Parsed) -> Result<BvhMotion, String> {
     }
     let frames = &bvh.frames;
     if frames.is_empty() {
-        return Err("malformed BVH: no frames".into());
+        return Err(BvhError::NoFrames);
     }
     let frame_time = bvh.frame_time;
     let mut positions = Vec::with_capacity(frames.len());
     for (f, frame) in frames.iter().enumerate() {
         if frame.len() != num_channels {
-            return Err(format!("malformed BVH: frame {f} has {} values, expected {num_channels}", frame.len()));
+            return Err(BvhError::FrameLength { frame: f, found: frame.len(), expected: num_channels });
         }
         let mut rot = vec![IDENTITY; names.len()];
         let mut pos = vec![[0.0; 3]; names.len()];
@@ -109,7 +131,7 @@ fn forward_kinematics(bvh: &parse::Parsed) -> Result<BvhMotion, String> {
                 for (k, ch) in joints[j].channels.iter().enumerate() {
                     let v = frame[first_channel[j] + k] as f64;
                     if !v.is_finite() {
-                        return Err(format!("frame {f}: non-finite value for joint {}", names[n]));
+                        return Err(BvhError::NotFinite { frame: f, joint: names[n].clone() });
                     }
                     match (ch.rotation, ch.axis) {
                         (true, a) => {

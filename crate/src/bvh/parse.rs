@@ -5,6 +5,8 @@
 //! browser's included; `tests/bvh_parser.rs` checks it against `bvh_anim` on the
 //! shared files. Values are read as `f32`, as that reader did.
 
+use super::BvhError;
+
 /// One channel of a joint: a rotation or a translation about/along one axis.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Channel {
@@ -48,11 +50,11 @@ impl<'a> Words<'a> {
         self.words.get(self.at.min(self.words.len().saturating_sub(1))).map_or(1, |w| w.0)
     }
 
-    fn fail<T>(&self, what: impl std::fmt::Display) -> Result<T, String> {
-        Err(format!("malformed BVH: line {}: {what}", self.line()))
+    fn fail<T>(&self, what: impl std::fmt::Display) -> Result<T, BvhError> {
+        Err(BvhError::Syntax { line: self.line(), message: what.to_string() })
     }
 
-    fn next(&mut self, expected: &str) -> Result<&'a str, String> {
+    fn next(&mut self, expected: &str) -> Result<&'a str, BvhError> {
         match self.words.get(self.at) {
             Some(&(_, w)) => {
                 self.at += 1;
@@ -66,7 +68,7 @@ impl<'a> Words<'a> {
         self.words.get(self.at).map(|w| w.1)
     }
 
-    fn keyword(&mut self, k: &str) -> Result<(), String> {
+    fn keyword(&mut self, k: &str) -> Result<(), BvhError> {
         let w = self.next(k)?;
         if w.eq_ignore_ascii_case(k) {
             return Ok(());
@@ -75,7 +77,7 @@ impl<'a> Words<'a> {
         self.fail(format!("expected {k}, found {w:?}"))
     }
 
-    fn number<T: std::str::FromStr>(&mut self, what: &str) -> Result<T, String> {
+    fn number<T: std::str::FromStr>(&mut self, what: &str) -> Result<T, BvhError> {
         let w = self.next(what)?;
         match w.parse() {
             Ok(v) => Ok(v),
@@ -86,7 +88,7 @@ impl<'a> Words<'a> {
         }
     }
 
-    fn offset(&mut self) -> Result<[f64; 3], String> {
+    fn offset(&mut self) -> Result<[f64; 3], BvhError> {
         self.keyword("OFFSET")?;
         let mut o = [0.0; 3];
         for v in &mut o {
@@ -112,7 +114,7 @@ fn channel(name: &str) -> Option<Channel> {
 }
 
 /// A joint's block after its name: `{ OFFSET … CHANNELS … (JOINT … | End Site { … })* }`.
-fn joint(w: &mut Words, name: String, parent: Option<usize>, out: &mut Vec<Joint>) -> Result<(), String> {
+fn joint(w: &mut Words, name: String, parent: Option<usize>, out: &mut Vec<Joint>) -> Result<(), BvhError> {
     w.keyword("{")?;
     let offset = w.offset()?;
     let mut channels = Vec::new();
@@ -151,7 +153,7 @@ fn joint(w: &mut Words, name: String, parent: Option<usize>, out: &mut Vec<Joint
     }
 }
 
-pub fn parse(text: &str) -> Result<Parsed, String> {
+pub fn parse(text: &str) -> Result<Parsed, BvhError> {
     let mut w = Words::new(text);
     w.keyword("HIERARCHY")?;
     let mut joints = Vec::new();
@@ -193,12 +195,13 @@ pub fn parse(text: &str) -> Result<Parsed, String> {
     let mut frames = Vec::with_capacity(count);
     for (line, r) in rows {
         if r.len() != width {
-            return Err(format!("malformed BVH: line {line}: {} values, the hierarchy has {width} channels", r.len()));
+            let message = format!("{} values, the hierarchy has {width} channels", r.len());
+            return Err(BvhError::Syntax { line, message });
         }
         let row: Result<Vec<f32>, _> = r.iter().map(|v| v.parse::<f32>()).collect();
         match row {
             Ok(row) => frames.push(row),
-            Err(_) => return Err(format!("malformed BVH: line {line}: a value that is not a number")),
+            Err(_) => return Err(BvhError::Syntax { line, message: "a value that is not a number".into() }),
         }
     }
     Ok(Parsed { joints, frame_time, frames })

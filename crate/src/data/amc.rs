@@ -70,7 +70,8 @@ impl AsfSkeleton {
 }
 
 fn decode(bytes: &[u8], file: &str) -> Result<String, AmcError> {
-    let raw = crate::bvh::gunzip_if_compressed(bytes).map_err(|msg| AmcError::Invalid { file: file.into(), msg })?;
+    let raw = crate::bvh::gunzip_if_compressed(bytes)
+        .map_err(|e| AmcError::Invalid { file: file.into(), msg: e.to_string() })?;
     // HDM05's headers carry Latin-1 paths in comments: decode lossily, the numbers are ASCII.
     Ok(String::from_utf8_lossy(&raw).into_owned())
 }

@@ -16,6 +16,7 @@ use super::captions::{humanml3d_line, mirror_caption, CaptionParts};
 use super::convert::convert_clip;
 use super::npy;
 use super::sources::{ClipLabel, SourceClip};
+use super::DataError;
 use crate::motion::features::{process_file, recover_from_ric, FEET_THRESHOLD};
 use crate::motion::kinematics::mirror;
 use crate::motion::normalize::Normalizer;
@@ -197,21 +198,19 @@ fn mirrored_content(label: &ClipLabel, parts: &CaptionParts) -> String {
 }
 
 /// Convert one take into named clips (windows and mirrors) with captions.
-pub fn build_take(clip: &SourceClip, parts: &CaptionParts) -> Result<Vec<BuiltClip>, String> {
+pub fn build_take(clip: &SourceClip, parts: &CaptionParts) -> Result<Vec<BuiltClip>, DataError> {
     let joints = convert_clip(clip)?;
     if joints.len() < MIN_TAKE_FRAMES + 1 {
-        return Err(format!(
-            "{}: {} frames at 20 fps, shorter than the minimum {}",
-            clip.path.display(),
-            joints.len(),
-            MIN_TAKE_FRAMES + 1
-        ));
+        let message = format!("{} frames at 20 fps, shorter than the minimum {}", joints.len(), MIN_TAKE_FRAMES + 1);
+        return Err(DataError::invalid(&clip.path, message));
     }
     let air = longest_airborne(&joints);
     if air > MAX_AIRBORNE_S {
-        return Err(format!(
-            "{}: feet more than {AIRBORNE_HEIGHT} m above the floor for {air:.1} s (climbing or sitting on something the data does not show)",
-            clip.path.display()
+        return Err(DataError::invalid(
+            &clip.path,
+            format!(
+                "feet more than {AIRBORNE_HEIGHT} m above the floor for {air:.1} s (climbing or sitting on something the data does not show)"
+            ),
         ));
     }
     let (joints, padded) = pad_short(&joints);
@@ -219,14 +218,14 @@ pub fn build_take(clip: &SourceClip, parts: &CaptionParts) -> Result<Vec<BuiltCl
     let base = clip.take.replace("dataset-1_", "bn1_").replace("dataset-2_", "bn2_");
     let captions = parts
         .captions_for(&clip.label.as_caption_label(), stable_hash(&clip.take))
-        .map_err(|e| format!("{}: {e}", clip.path.display()))?;
+        .map_err(|source| DataError::Caption { path: clip.path.clone(), source })?;
     let mut out = Vec::new();
     for (k, w) in ws.iter().enumerate() {
         let name = if ws.len() > 1 { format!("{base}_w{k}") } else { base.clone() };
         for mirrored in [false, true] {
             let pos = if mirrored { mirror(&HUMANML3D, w) } else { w.to_vec() };
-            let (features, _) =
-                process_file(&HUMANML3D, &pos, FEET_THRESHOLD).map_err(|e| format!("{}: {e}", clip.path.display()))?;
+            let (features, _) = process_file(&HUMANML3D, &pos, FEET_THRESHOLD)
+                .map_err(|source| DataError::Motion { path: clip.path.clone(), source })?;
             out.push(BuiltClip {
                 name: if mirrored { format!("M{name}") } else { name.clone() },
                 take: clip.take.clone(),
@@ -245,13 +244,14 @@ pub fn build_take(clip: &SourceClip, parts: &CaptionParts) -> Result<Vec<BuiltCl
     Ok(out)
 }
 
-fn write_clip(out: &Path, c: &BuiltClip) -> Result<(), String> {
+fn write_clip(out: &Path, c: &BuiltClip) -> Result<(), DataError> {
     let f = &c.features;
     npy::write(&out.join("new_joint_vecs").join(format!("{}.npy", c.name)), &[f.frames(), f.dim], &f.data)?;
     let joints: Vec<f32> = recover_from_ric(f, 22).iter().flatten().flatten().map(|&v| v as f32).collect();
     npy::write(&out.join("new_joints").join(format!("{}.npy", c.name)), &[f.frames(), 22, 3], &joints)?;
     let text: String = c.captions.iter().map(|s| humanml3d_line(s) + "\n").collect();
-    std::fs::write(out.join("texts").join(format!("{}.txt", c.name)), text).map_err(|e| format!("{}: {e}", c.name))
+    let path = out.join("texts").join(format!("{}.txt", c.name));
+    std::fs::write(&path, text).map_err(DataError::io(&path))
 }
 
 /// Build the dataset folder from the given source clips, captioned from `parts`. Clips that fail are
@@ -261,9 +261,9 @@ pub fn build(
     out: &Path,
     parts: &CaptionParts,
     mut progress: impl FnMut(usize, usize, &str),
-) -> Result<Summary, String> {
+) -> Result<Summary, DataError> {
     for d in ["new_joints", "new_joint_vecs", "texts"] {
-        std::fs::create_dir_all(out.join(d)).map_err(|e| format!("{}: {e}", out.join(d).display()))?;
+        std::fs::create_dir_all(out.join(d)).map_err(DataError::io(&out.join(d)))?;
     }
     let mut summary = Summary::default();
     let mut built = Vec::new();
@@ -271,7 +271,7 @@ pub fn build(
         progress(i, clips.len(), &clip.take);
         match build_take(clip, parts) {
             Ok(v) => built.extend(v),
-            Err(e) => summary.errors.push(e),
+            Err(e) => summary.errors.push(e.to_string()),
         }
     }
     let takes: BTreeMap<String, String> = built.iter().map(|c| (c.take.clone(), c.content.clone())).collect();
@@ -295,14 +295,14 @@ pub fn build(
     }
     for (file, names) in &lists {
         let text: String = names.iter().map(|n| format!("{n}\n")).collect();
-        std::fs::write(out.join(file), text).map_err(|e| format!("{file}: {e}"))?;
+        std::fs::write(out.join(file), text).map_err(DataError::io(&out.join(file)))?;
         if *file != "all.txt" {
             summary.per_split.insert(file, names.len());
         }
     }
     // Content labels (Bandai Namco's, or `cmu:<description>`) for the label classifier.
     let labels: String = built.iter().map(|c| format!("{}\t{}\n", c.name, c.content)).collect();
-    std::fs::write(out.join(LABELS_FILE), labels).map_err(|e| format!("{LABELS_FILE}: {e}"))?;
+    std::fs::write(out.join(LABELS_FILE), labels).map_err(DataError::io(&out.join(LABELS_FILE)))?;
     let norm = Normalizer::fit(&train, 22)?;
     npy::write(&out.join("Mean.npy"), &[norm.dim()], &norm.mean)?;
     npy::write(&out.join("Std.npy"), &[norm.dim()], &norm.std)?;

@@ -40,7 +40,13 @@ pub enum CaptionError {
     UnknownCmu(String),
     #[error("unknown HDM05 class '{0}' (no [hdm05.\"{0}\"] in the caption parts)")]
     UnknownHdm05(String),
+    /// A `caption#tokens#start#end` line that does not parse.
+    #[error("{0}")]
+    Line(String),
 }
+
+/// The sentences of one clip (or phrase lists while they are put together).
+pub type Captions = Vec<String>;
 
 /// One parsed line of a HumanML3D `texts/*.txt` file.
 #[derive(Debug, Clone, PartialEq)]
@@ -175,7 +181,7 @@ impl CaptionParts {
     }
 
     /// Verb phrases, own manner phrases and locomotion flag of a CMU description.
-    fn cmu_action(&self, description: &str) -> Result<(Vec<String>, Vec<String>, bool), CaptionError> {
+    fn cmu_action(&self, description: &str) -> Result<(Captions, Captions, bool), CaptionError> {
         let d = description.trim().to_lowercase();
         let unknown = || CaptionError::UnknownCmu(description.to_string());
         let whole = |a: &Action| (a.phrases.clone(), a.manner.clone(), a.locomotion);
@@ -212,7 +218,7 @@ impl CaptionParts {
 
     /// 4 to 6 distinct captions for one clip (where a take has KIT-ML sentences: those,
     /// verbatim, plus generated ones up to at least 4 and 2 more), deterministic for a seed.
-    pub fn captions_for(&self, label: &Label, seed: u64) -> Result<Vec<String>, CaptionError> {
+    pub fn captions_for(&self, label: &Label, seed: u64) -> Result<Captions, CaptionError> {
         // Mix the label into the seed (FNV-1a) so one seed does not give every label the same sentence shapes.
         let key = match label {
             Label::Bandai { content, style } => format!("{content}/{style}"),
@@ -345,7 +351,7 @@ fn render(pattern: &str, subject: &str, styled: &str, action: &str, manner: &str
 }
 
 /// Captions of one clip from the shipped sentence parts (see [`CaptionParts::captions_for`]).
-pub fn captions_for(label: &Label, seed: u64) -> Result<Vec<String>, CaptionError> {
+pub fn captions_for(label: &Label, seed: u64) -> Result<Captions, CaptionError> {
     CaptionParts::builtin().captions_for(label, seed)
 }
 
@@ -472,21 +478,24 @@ pub fn humanml3d_line(caption: &str) -> String {
 }
 
 /// Parse one `caption#tokens#start#end` line (HumanML3D / KIT-ML text files).
-pub fn parse_humanml3d_line(line: &str) -> Result<CaptionLine, String> {
+pub fn parse_humanml3d_line(line: &str) -> Result<CaptionLine, CaptionError> {
     let f: Vec<&str> = line.trim_end_matches(['\n', '\r']).split('#').collect();
     if f.len() != 4 {
-        return Err(format!("expected 4 '#'-separated fields (caption#tokens#start#end), found {}: {line:?}", f.len()));
+        return Err(CaptionError::Line(format!(
+            "expected 4 '#'-separated fields (caption#tokens#start#end), found {}: {line:?}",
+            f.len()
+        )));
     }
-    let num = |s: &str, what: &str| -> Result<f32, String> {
+    let num = |s: &str, what: &str| -> Result<f32, CaptionError> {
         s.trim()
             .parse::<f32>()
             .ok()
             .filter(|v| v.is_finite())
-            .ok_or_else(|| format!("{what} time {s:?} is not a number: {line:?}"))
+            .ok_or_else(|| CaptionError::Line(format!("{what} time {s:?} is not a number: {line:?}")))
     };
     let (start, end) = (num(f[2], "start")?, num(f[3], "end")?);
     if f[0].trim().is_empty() {
-        return Err(format!("empty caption: {line:?}"));
+        return Err(CaptionError::Line(format!("empty caption: {line:?}")));
     }
     Ok(CaptionLine {
         caption: f[0].trim().to_string(),

@@ -2,6 +2,7 @@
 
 use super::retarget::{detect_rig, resample};
 use super::sources::SourceClip;
+use super::DataError;
 use crate::motion::quat::{norm, sub};
 use crate::motion::Pose;
 
@@ -9,31 +10,31 @@ use crate::motion::Pose;
 pub const FPS: f64 = 20.0;
 
 /// Read, map onto the 22 joints (metres), trim, and resample to 20 fps.
-pub fn convert_clip(clip: &SourceClip) -> Result<Vec<Pose>, String> {
+pub fn convert_clip(clip: &SourceClip) -> Result<Vec<Pose>, DataError> {
     let m = match &clip.asf {
         None => crate::bvh::read_file(&clip.path)?,
         Some(asf) => super::amc::read_files(
             asf,
             &clip.path,
-            clip.fps.ok_or(format!("{}: an AMC motion needs its frame rate", clip.path.display()))?,
-        )
-        .map_err(|e| e.to_string())?,
+            clip.fps.ok_or_else(|| DataError::invalid(&clip.path, "an AMC motion needs its frame rate"))?,
+        )?,
     };
-    let rig = detect_rig(&m).map_err(|e| format!("{}: {e}", clip.path.display()))?;
+    let rig_error = |source| DataError::Rig { path: clip.path.clone(), source };
+    let rig = detect_rig(&m).map_err(rig_error)?;
     let fps = clip.fps.unwrap_or(1.0 / m.frame_time);
-    let mut joints = rig.map(&m)?;
+    let mut joints = rig.map(&m).map_err(rig_error)?;
     joints.drain(..leading_rest_frames(&joints));
     let cut = (clip.trim_end * fps).round() as usize;
     joints.truncate(joints.len().saturating_sub(cut));
     if joints.iter().flatten().flatten().any(|v| !v.is_finite()) {
-        return Err(format!("{}: positions contain NaN", clip.path.display()));
+        return Err(DataError::invalid(&clip.path, "positions contain NaN"));
     }
     Ok(resample(&joints, fps, FPS))
 }
 
 /// HumanML3D joints at 20 fps of a BVH file a user brings, of any rig the
 /// dataset builder reads (not canonicalised).
-pub fn user_bvh_joints(path: &std::path::Path) -> Result<Vec<Pose>, String> {
+pub fn user_bvh_joints(path: &std::path::Path) -> Result<Vec<Pose>, DataError> {
     convert_clip(&SourceClip {
         take: path.display().to_string(),
         path: path.to_path_buf(),
@@ -47,14 +48,14 @@ pub fn user_bvh_joints(path: &std::path::Path) -> Result<Vec<Pose>, String> {
 /// HumanML3D features (RAW, 263 channels) of a motion file a user brings: a BVH
 /// of any rig the dataset builder reads (retargeted, resampled to 20 fps,
 /// canonicalised), or a `.npy` of features as `salad generate` writes them.
-pub fn motion_file_features(path: &std::path::Path) -> Result<crate::motion::Features, String> {
+pub fn motion_file_features(path: &std::path::Path) -> Result<crate::motion::Features, DataError> {
     let ext = path.extension().and_then(|e| e.to_str()).map(str::to_lowercase);
     match ext.as_deref() {
         Some("npy") => {
             let a = super::npy::read(path)?;
             match a.shape[..] {
                 [_, 263] => Ok(crate::motion::Features { dim: 263, data: a.data }),
-                _ => Err(format!("{}: features must be frames × 263, got {:?}", path.display(), a.shape)),
+                _ => Err(DataError::invalid(path, format!("features must be frames × 263, got {:?}", a.shape))),
             }
         }
         Some("bvh") => {
@@ -64,10 +65,10 @@ pub fn motion_file_features(path: &std::path::Path) -> Result<crate::motion::Fea
                 &joints,
                 crate::motion::features::FEET_THRESHOLD,
             )
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+            .map_err(|source| DataError::Motion { path: path.into(), source })?;
             Ok(features)
         }
-        _ => Err(format!("{}: a source motion must be a .bvh or a .npy of HumanML3D features", path.display())),
+        _ => Err(DataError::invalid(path, "a source motion must be a .bvh or a .npy of HumanML3D features")),
     }
 }
 

@@ -22,13 +22,6 @@ pub enum NpyError {
     File { path: std::path::PathBuf, source: Box<NpyError> },
 }
 
-/// For the callers whose errors are still text.
-impl From<NpyError> for String {
-    fn from(e: NpyError) -> String {
-        e.to_string()
-    }
-}
-
 /// An n-dimensional float32 array in C order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Array {

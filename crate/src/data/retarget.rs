@@ -28,13 +28,17 @@ impl Rig {
     }
 
     /// HumanML3D joint positions (metres) of every frame.
-    pub fn map(&self, m: &BvhMotion) -> Result<Vec<Pose>, String> {
+    pub fn map(&self, m: &BvhMotion) -> Result<Vec<Pose>, RigError> {
         let idx: Vec<Vec<(usize, f64)>> = self
             .joints
             .iter()
             .map(|src| {
                 src.iter()
-                    .map(|(n, w)| m.node(n).map(|i| (i, *w)).ok_or(format!("rig {}: no joint {n}", self.name)))
+                    .map(|(n, w)| {
+                        m.node(n)
+                            .map(|i| (i, *w))
+                            .ok_or_else(|| RigError::MissingJoint { rig: self.name, joint: n.to_string() })
+                    })
                     .collect()
             })
             .collect::<Result<_, _>>()?;
@@ -308,16 +312,21 @@ pub const HUMANML3D_EXPORT: Rig = Rig {
 pub const RIGS: [&Rig; 7] = [&BANDAI, &CMU_MB, &CMU_ASF, &CMU_ASF_NAMED, &VICON_AMC, &CC_BASE, &HUMANML3D_EXPORT];
 
 /// The rig a BVH file uses, recognised by its joint names.
-pub fn detect_rig(m: &BvhMotion) -> Result<&'static Rig, String> {
-    RIGS.iter().copied().find(|r| r.matches(m)).ok_or_else(|| {
-        let names: Vec<&str> = m.names.iter().take(8).map(String::as_str).collect();
-        format!(
-            "unknown skeleton ({} nodes: {}, ...); known rigs: {}",
-            m.names.len(),
-            names.join(", "),
-            RIGS.map(|r| r.name).join(", ")
-        )
+pub fn detect_rig(m: &BvhMotion) -> Result<&'static Rig, RigError> {
+    RIGS.iter().copied().find(|r| r.matches(m)).ok_or_else(|| RigError::Unknown {
+        nodes: m.names.len(),
+        first: m.names.iter().take(8).cloned().collect::<Vec<_>>().join(", "),
+        known: RIGS.map(|r| r.name).join(", "),
     })
+}
+
+/// A skeleton that no known rig maps onto the 22 joints.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RigError {
+    #[error("unknown skeleton ({nodes} nodes: {first}, ...); known rigs: {known}")]
+    Unknown { nodes: usize, first: String, known: String },
+    #[error("rig {rig}: no joint {joint}")]
+    MissingJoint { rig: &'static str, joint: String },
 }
 
 /// Linear resampling of joint positions from `src_fps` to `dst_fps`.

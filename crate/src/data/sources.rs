@@ -1,6 +1,7 @@
 //! The clips of `../shared/data`: where each file is, its true frame rate,
 //! its labels, and the known quirks of individual takes.
 
+use super::DataError;
 use std::path::{Path, PathBuf};
 
 /// Labels of a clip, owned (see `captions::Label` for the borrowed view).
@@ -82,20 +83,20 @@ const BANDAI_TURN_BACK_AT_END: [&str; 3] = [
     "dataset-2_walk-turn-right_normal_033",
 ];
 
-fn read_lines(path: &Path) -> Result<Vec<String>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+fn read_lines(path: &Path) -> Result<super::Lines, DataError> {
+    let text = std::fs::read_to_string(path).map_err(DataError::io(path))?;
     Ok(text.lines().map(|l| l.trim().to_string()).filter(|l| !l.is_empty()).collect())
 }
 
 /// Every clip of one Bandai Namco dataset folder, sorted by name.
-pub fn bandai_clips(dir: &Path) -> Result<Vec<SourceClip>, String> {
+pub fn bandai_clips(dir: &Path) -> Result<Vec<SourceClip>, DataError> {
     let folder = dir.file_name().and_then(|n| n.to_str()).unwrap_or("").to_string();
     let strip = |s: &str| s.strip_prefix(&format!("{folder}_")).unwrap_or(s).to_string();
     let contents: Vec<String> = read_lines(&dir.join("content_label.txt"))?.iter().map(|s| strip(s)).collect();
     let styles: Vec<String> = read_lines(&dir.join("style_label.txt"))?.iter().map(|s| strip(s)).collect();
     let data = dir.join("data");
     let mut names: Vec<String> = std::fs::read_dir(&data)
-        .map_err(|e| format!("{}: {e}", data.display()))?
+        .map_err(DataError::io(&data))?
         .filter_map(|e| e.ok()?.file_name().into_string().ok())
         .filter_map(|n| n.strip_suffix(".bvh.gz").map(str::to_string))
         .collect();
@@ -104,16 +105,15 @@ pub fn bandai_clips(dir: &Path) -> Result<Vec<SourceClip>, String> {
         .into_iter()
         .map(|name| {
             let json_path = data.join(format!("{name}.json"));
-            let json: serde_json::Value = serde_json::from_str(
-                &std::fs::read_to_string(&json_path).map_err(|e| format!("{}: {e}", json_path.display()))?,
-            )
-            .map_err(|e| format!("{}: {e}", json_path.display()))?;
-            let idx = |k: &str, n: usize| -> Result<usize, String> {
+            let json: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&json_path).map_err(DataError::io(&json_path))?)
+                    .map_err(|source| DataError::Json { path: json_path.clone(), source })?;
+            let idx = |k: &str, n: usize| -> Result<usize, DataError> {
                 json[k]
                     .as_u64()
                     .map(|v| v as usize)
                     .filter(|&v| v < n)
-                    .ok_or(format!("{}: bad \"{k}\" index", json_path.display()))
+                    .ok_or_else(|| DataError::invalid(&json_path, format!("bad \"{k}\" index")))
             };
             let mut content = contents[idx("content", contents.len())?].clone();
             if BANDAI_TURN_SWAPPED.contains(&name.as_str()) {
@@ -139,8 +139,8 @@ pub fn bandai_clips(dir: &Path) -> Result<Vec<SourceClip>, String> {
 
 /// Rows of a tab-separated file after its header, split into columns, with 1-based line numbers;
 /// rows with fewer than `min` columns are an error naming the file and line.
-fn tsv_rows(tsv: &Path, min: usize) -> Result<Vec<(usize, Vec<String>)>, String> {
-    let text = std::fs::read_to_string(tsv).map_err(|e| format!("{}: {e}", tsv.display()))?;
+fn tsv_rows(tsv: &Path, min: usize) -> Result<Vec<(usize, super::Lines)>, DataError> {
+    let text = std::fs::read_to_string(tsv).map_err(DataError::io(tsv))?;
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate().skip(1) {
         if line.trim().is_empty() {
@@ -148,24 +148,20 @@ fn tsv_rows(tsv: &Path, min: usize) -> Result<Vec<(usize, Vec<String>)>, String>
         }
         let cols: Vec<String> = line.trim_end_matches('\r').split('\t').map(str::to_string).collect();
         if cols.len() < min {
-            return Err(format!(
-                "{}: line {} has {} columns, expected at least {min}",
-                tsv.display(),
-                i + 1,
-                cols.len()
-            ));
+            let message = format!("{} columns, expected at least {min}", cols.len());
+            return Err(DataError::Line { path: tsv.into(), line: i + 1, message });
         }
         out.push((i + 1, cols));
     }
     Ok(out)
 }
 
-fn parse_fps(tsv: &Path, line: usize, s: &str) -> Result<f64, String> {
-    s.trim()
-        .parse::<f64>()
-        .ok()
-        .filter(|v| *v > 0.0 && v.is_finite())
-        .ok_or(format!("{}: line {line}: bad frame rate {s:?}", tsv.display()))
+fn parse_fps(tsv: &Path, line: usize, s: &str) -> Result<f64, DataError> {
+    s.trim().parse::<f64>().ok().filter(|v| *v > 0.0 && v.is_finite()).ok_or_else(|| DataError::Line {
+        path: tsv.into(),
+        line,
+        message: format!("bad frame rate {s:?}"),
+    })
 }
 
 /// How the takes of one CMU folder are stored.
@@ -180,7 +176,7 @@ pub enum CmuFormat {
 }
 
 /// The CMU takes listed in a folder's `takes.tsv` (broken ones left out), with their true frame rates.
-pub fn cmu_clips_in(dir: &Path, format: CmuFormat) -> Result<Vec<SourceClip>, String> {
+pub fn cmu_clips_in(dir: &Path, format: CmuFormat) -> Result<Vec<SourceClip>, DataError> {
     let tsv = dir.join("takes.tsv");
     let mut out = Vec::new();
     for (line, cols) in tsv_rows(&tsv, 3)? {
@@ -212,12 +208,12 @@ pub fn cmu_clips_in(dir: &Path, format: CmuFormat) -> Result<Vec<SourceClip>, St
 }
 
 /// The CMU BVH takes of `<dir>/takes.tsv` and `<dir>/bvh/`.
-pub fn cmu_clips(dir: &Path) -> Result<Vec<SourceClip>, String> {
+pub fn cmu_clips(dir: &Path) -> Result<Vec<SourceClip>, DataError> {
     cmu_clips_in(dir, CmuFormat::BvhSubfolder)
 }
 
 /// The HDM05 clips of `clips.tsv` (clip, actor, class, frame rate), each with its actor's skeleton.
-pub fn hdm05_clips(dir: &Path) -> Result<Vec<SourceClip>, String> {
+pub fn hdm05_clips(dir: &Path) -> Result<Vec<SourceClip>, DataError> {
     let tsv = dir.join("clips.tsv");
     tsv_rows(&tsv, 4)?
         .into_iter()
@@ -237,7 +233,7 @@ pub fn hdm05_clips(dir: &Path) -> Result<Vec<SourceClip>, String> {
 
 /// All clips of the shared data folder: both Bandai Namco datasets, the CMU takes
 /// in its three folders (BVH, ASF/AMC, the iClone rig) and the HDM05 clips.
-pub fn all_clips(shared_data: &Path) -> Result<Vec<SourceClip>, String> {
+pub fn all_clips(shared_data: &Path) -> Result<Vec<SourceClip>, DataError> {
     let mut clips = bandai_clips(&shared_data.join("bandai-namco/dataset-1"))?;
     clips.extend(bandai_clips(&shared_data.join("bandai-namco/dataset-2"))?);
     clips.extend(cmu_clips(&shared_data.join("cmu"))?);

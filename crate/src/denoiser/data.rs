@@ -54,7 +54,7 @@ pub fn encode_clips(
     clips: &[Clip],
     normalizer: &Normalizer,
     device: &Device,
-) -> Result<Vec<LatentClip>, String> {
+) -> Result<Vec<LatentClip>, crate::vae::VaeError> {
     let dim = normalizer.dim();
     clips
         .iter()
@@ -62,8 +62,10 @@ pub fn encode_clips(
             let n = (c.features.frames().min(MAX_FRAMES) / 4) * 4;
             let f = crate::motion::Features { dim, data: c.features.data[..n * dim].to_vec() };
             let x = Tensor::<3>::from_data(TensorData::new(normalizer.normalize(&f).data, [1, n, dim]), device);
-            let (mu, logvar) = vae.encode(x).map_err(|e| format!("{}: {e}", c.name))?;
-            let v = |t: Tensor<4>| t.into_data().try_to_vec::<f32>().map_err(|e| format!("{e:?}"));
+            let (mu, logvar) = vae.encode(x)?;
+            let v = |t: Tensor<4>| {
+                t.into_data().try_to_vec::<f32>().map_err(|e| crate::vae::VaeError::Shape(format!("{}: {e:?}", c.name)))
+            };
             Ok(LatentClip {
                 frames: n / 4,
                 mu: v(mu)?,
@@ -200,9 +202,9 @@ pub fn text_batch(
     cache: &FeatureCache,
     captions: &[String],
     device: &Device,
-) -> Result<(Tensor<3>, Vec<usize>), String> {
+) -> Result<(Tensor<3>, Vec<usize>), crate::text::TextError> {
     let refs: Vec<&str> = captions.iter().map(String::as_str).collect();
-    let (features, _) = cache.batch(&refs, device).map_err(|e| e.to_string())?;
+    let (features, _) = cache.batch(&refs, device)?;
     let lengths = refs.iter().map(|c| cache.ids(c).map(|i| i.len()).unwrap_or(0)).collect();
     Ok((features, lengths))
 }

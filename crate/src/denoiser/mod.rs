@@ -8,7 +8,7 @@ pub mod embedding;
 pub mod layer;
 pub mod model;
 pub mod store;
-#[cfg(not(target_arch = "wasm32"))]
+#[cfg(feature = "train")]
 pub mod train;
 
 pub use attention::{AttentionController, AttnKind, AttnSite, NoControl, OneBatch, Watched};

@@ -15,15 +15,16 @@ impl Denoiser {
 
     /// The weights file with the parameters stored as `dtype` (F32 or F16).
     pub fn to_bytes_as(&self, config: &DenoiserConfig, dtype: DType) -> Result<Vec<u8>, DenoiserError> {
-        let params = crate::store::params_to_bytes(self, dtype).map_err(DenoiserError::Weights)?;
-        crate::store::pack(MAGIC, VERSION, config, &params).map_err(DenoiserError::Weights)
+        let params = crate::store::params_to_bytes(self, dtype).map_err(|e| DenoiserError::Weights(e.to_string()))?;
+        crate::store::pack(MAGIC, VERSION, config, &params).map_err(|e| DenoiserError::Weights(e.to_string()))
     }
 
     pub fn load_bytes(bytes: &[u8], device: &Device) -> Result<(Self, DenoiserConfig), DenoiserError> {
-        let (config, record): (DenoiserConfig, _) =
-            crate::store::unpack(MAGIC, VERSION, bytes, "denoiser").map_err(DenoiserError::Weights)?;
+        let (config, record): (DenoiserConfig, _) = crate::store::unpack(MAGIC, VERSION, bytes, "denoiser")
+            .map_err(|e| DenoiserError::Weights(e.to_string()))?;
         let mut model = config.init(device)?;
-        crate::store::params_from_bytes(&mut model, record, "denoiser").map_err(DenoiserError::Weights)?;
+        crate::store::params_from_bytes(&mut model, record, "denoiser")
+            .map_err(|e| DenoiserError::Weights(e.to_string()))?;
         Ok((model, config))
     }
 }

@@ -6,6 +6,7 @@ use super::data::{frame_mask, sample_batch, text_batch, LatentClip, LengthBucket
 use super::{Conditioning, Denoiser, DenoiserConfig, NoControl};
 use crate::diffusion::NoiseSchedule;
 use crate::text::cache::FeatureCache;
+pub use crate::training::TrainError;
 use crate::vae::checkpoint::RngState;
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
@@ -16,7 +17,7 @@ use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -135,7 +136,8 @@ fn draw(
     let steps: Vec<usize> = (0..b).map(|_| rng.random_range(0..schedule.num_steps())).collect();
     let x_t = schedule.add_noise(batch.z.clone(), noise.clone(), &steps);
     let target = schedule.velocity(batch.z, noise, &steps) * mask;
-    let (text, text_lengths) = text_batch(cache, &batch.captions, device).map_err(TrainError::Data)?;
+    let (text, text_lengths) =
+        text_batch(cache, &batch.captions, device).map_err(|e| TrainError::Data(e.to_string()))?;
     let cond = Conditioning { text, text_lengths, motion_lengths: batch.lengths };
     Ok(Draw { x_t, target, steps, cond })
 }
@@ -237,34 +239,11 @@ fn materialized(model: Denoiser) -> Denoiser {
     model
 }
 
-/// Why a training run stops.
-#[derive(Debug, thiserror::Error)]
-pub enum TrainError {
-    #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("checkpoint {}: {message}", path.display())]
-    Checkpoint { path: PathBuf, message: String },
-    /// The run's settings do not fit its data, checkpoint or starting weights.
-    #[error("{0}")]
-    Config(String),
-    #[error("step {step}: the loss is {loss} (diverged); lower the learning rate")]
-    Diverged { step: usize, loss: f64 },
-    /// A batch could not be assembled (a caption missing from the feature cache).
-    #[error("training batch: {0}")]
-    Data(String),
-    #[error("the run's observer: {0}")]
-    Observer(String),
-    #[error(transparent)]
-    Denoiser(#[from] super::DenoiserError),
-    #[error(transparent)]
-    Backprop(#[from] crate::backprop::BackpropError),
-}
-
 /// What a caller sees of a run: every step's loss and each saved checkpoint
 /// (e.g. to render sample motions from it).
 pub trait TrainObserver {
     fn step(&mut self, _step: usize, _loss: f64) {}
-    fn checkpoint(&mut self, _step: usize, _model: &Denoiser) -> Result<(), String> {
+    fn checkpoint(&mut self, _step: usize, _model: &Denoiser) -> Result<(), TrainError> {
         Ok(())
     }
 }
@@ -319,8 +298,10 @@ pub fn train(
         }
     };
     device.seed(cfg.seed ^ state.step as u64);
-    let mut rng =
-        state.rng.restore().map_err(|e| TrainError::Checkpoint { path: out_dir.join("checkpoint"), message: e })?;
+    let mut rng = state
+        .rng
+        .restore()
+        .map_err(|e| TrainError::Checkpoint { path: out_dir.join("checkpoint"), message: e.to_string() })?;
     let log_path = out_dir.join("log.jsonl");
     let mut log = std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(io(&log_path))?;
     let (started, before) = (Instant::now(), state.elapsed_s);
@@ -372,7 +353,7 @@ pub fn train(
             state.rng = RngState::of(&rng);
             state.elapsed_s = before + started.elapsed().as_secs_f64();
             save(out_dir, &model, &optim, &state)?;
-            observer.checkpoint(state.step, &model.valid()).map_err(TrainError::Observer)?;
+            observer.checkpoint(state.step, &model.valid())?;
             last_ckpt = Instant::now();
         }
     }

@@ -4,6 +4,14 @@
 use super::schedule::NoiseSchedule;
 use burn::tensor::Tensor;
 
+/// A step count the schedule cannot be sampled with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("steps must be between 1 and {max}, got {steps}")]
+pub struct StepsError {
+    pub steps: usize,
+    pub max: usize,
+}
+
 #[derive(Debug, Clone)]
 pub struct Ddim {
     pub schedule: NoiseSchedule,
@@ -13,10 +21,10 @@ pub struct Ddim {
 
 impl Ddim {
     /// `steps` inference steps; any count from 1 to the schedule's length.
-    pub fn new(schedule: NoiseSchedule, steps: usize) -> Result<Self, String> {
+    pub fn new(schedule: NoiseSchedule, steps: usize) -> Result<Self, StepsError> {
         let n = schedule.num_steps();
         if steps == 0 || steps > n {
-            return Err(format!("steps must be between 1 and {n}, got {steps}"));
+            return Err(StepsError { steps, max: n });
         }
         let ratio = n / steps;
         let timesteps = (0..steps).rev().map(|i| i * ratio).collect();

@@ -25,13 +25,18 @@ pub enum MirrorMode {
     All,
 }
 
+/// A mirror mode name other than lower, upper or all.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("mirror mode must be lower, upper or all, got {0:?}")]
+pub struct MirrorModeError(pub String);
+
 impl MirrorMode {
-    pub fn parse(s: &str) -> Result<Self, String> {
+    pub fn parse(s: &str) -> Result<Self, MirrorModeError> {
         match s {
             "lower" => Ok(MirrorMode::Lower),
             "upper" => Ok(MirrorMode::Upper),
             "all" => Ok(MirrorMode::All),
-            _ => Err(format!("mirror mode must be lower, upper or all, got {s:?}")),
+            _ => Err(MirrorModeError(s.to_string())),
         }
     }
 

@@ -8,6 +8,7 @@
 //! frames. Text side: an MLP over MiniLM's sentence embedding (the frozen
 //! encoder the generator also reads: the model card says so).
 
+use super::EvalError;
 use burn::module::Module;
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::{Linear, LinearConfig, PaddingConfig1d};
@@ -33,9 +34,11 @@ impl EvaluatorConfig {
         EvaluatorConfig { feature_dim: 263, hidden: 128, embed: 128, text_dim: 384, labels }
     }
 
-    pub fn init(&self, device: &Device) -> Result<Evaluator, String> {
+    pub fn init(&self, device: &Device) -> Result<Evaluator, EvalError> {
         if self.labels.len() < 2 || self.hidden == 0 || self.embed == 0 {
-            return Err(format!("an evaluator needs hidden, embed > 0 and at least 2 labels, got {self:?}"));
+            return Err(EvalError::Config(format!(
+                "an evaluator needs hidden, embed > 0 and at least 2 labels, got {self:?}"
+            )));
         }
         Ok(Evaluator {
             motion: MotionEncoder::new(self, self.embed, device),
@@ -149,11 +152,12 @@ const VERSION: u32 = 1;
 
 /// Evaluator weights files (the layout of [`crate::store`]).
 impl Evaluator {
-    pub fn to_bytes(&self, config: &EvaluatorConfig) -> Result<Vec<u8>, String> {
-        crate::store::pack(MAGIC, VERSION, config, &crate::store::params_to_bytes(self, burn::tensor::DType::F32)?)
+    pub fn to_bytes(&self, config: &EvaluatorConfig) -> Result<Vec<u8>, EvalError> {
+        let params = crate::store::params_to_bytes(self, burn::tensor::DType::F32)?;
+        Ok(crate::store::pack(MAGIC, VERSION, config, &params)?)
     }
 
-    pub fn load_bytes(bytes: &[u8], device: &Device) -> Result<(Self, EvaluatorConfig), String> {
+    pub fn load_bytes(bytes: &[u8], device: &Device) -> Result<(Self, EvaluatorConfig), EvalError> {
         let (config, record): (EvaluatorConfig, _) = crate::store::unpack(MAGIC, VERSION, bytes, "evaluator")?;
         let mut model = config.init(device)?;
         crate::store::params_from_bytes(&mut model, record, "evaluator")?;
@@ -209,7 +213,10 @@ mod tests {
         assert_eq!(c2, cfg);
         let (x, l) = motion_batch(&[short], 6, &d);
         assert_eq!(rows(back.embed_motion(x, &l)), alone);
-        assert!(Evaluator::load_bytes(b"SALADVAE\x02\0\0\0\0\0\0\0", &d).unwrap_err().contains("bad magic"));
+        assert!(Evaluator::load_bytes(b"SALADVAE\x02\0\0\0\0\0\0\0", &d)
+            .unwrap_err()
+            .to_string()
+            .contains("bad magic"));
         let mut bad = e.to_bytes(&cfg).unwrap();
         bad.truncate(bad.len() / 2);
         assert!(Evaluator::load_bytes(&bad, &d).is_err());

@@ -89,9 +89,10 @@ fn sqrt_psd(m: &DMatrix<f64>) -> DMatrix<f64> {
 /// Fréchet distance between Gaussians fitted to two sets of codes:
 /// |μ₁−μ₂|² + Tr(Σ₁ + Σ₂ − 2 (Σ₁Σ₂)^½), with Tr((Σ₁Σ₂)^½) computed as
 /// Tr((Σ₁^½ Σ₂ Σ₁^½)^½), which is symmetric.
-pub fn fid(a: &Codes, b: &Codes) -> Result<f64, String> {
+pub fn fid(a: &Codes, b: &Codes) -> Result<f64, super::EvalError> {
     if a.len() < 2 || b.len() < 2 || a[0].len() != b[0].len() {
-        return Err(format!("FID needs two sets of at least 2 codes of one size, got {} and {}", a.len(), b.len()));
+        let m = format!("FID needs two sets of at least 2 codes of one size, got {} and {}", a.len(), b.len());
+        return Err(super::EvalError::TooFew(m));
     }
     let ((m1, s1), (m2, s2)) = (moments(a), moments(b));
     let r1 = sqrt_psd(&s1);

@@ -9,8 +9,28 @@ pub mod families;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod metrics;
 pub mod physics;
-#[cfg(not(target_arch = "wasm32"))]
+#[cfg(feature = "train")]
 pub mod train;
 
 pub use encoders::{Evaluator, EvaluatorConfig};
 pub use physics::{physics, PhysicsStats};
+
+/// Errors of the evaluator: its config, weights, training and metrics.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error("evaluator config: {0}")]
+    Config(String),
+    #[error("evaluator weights: {0}")]
+    Weights(#[from] crate::store::StoreError),
+    #[error(transparent)]
+    Text(#[from] crate::text::TextError),
+    #[error("{}: {source}", path.display())]
+    Io { path: std::path::PathBuf, source: std::io::Error },
+    #[error("step {step}: the evaluator's loss is {loss} (diverged)")]
+    Diverged { step: usize, loss: f64 },
+    /// Too few clips or codes for what was asked.
+    #[error("{0}")]
+    TooFew(String),
+    #[error("tensor data: {0}")]
+    Tensor(String),
+}

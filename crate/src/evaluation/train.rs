@@ -5,6 +5,7 @@
 
 use super::encoders::{motion_batch, Evaluator, EvaluatorConfig};
 use super::metrics::r_precision;
+use super::EvalError;
 use crate::text::TextEncoder;
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams};
@@ -14,7 +15,7 @@ use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// One motion for the evaluator: z-normalised features, the rows of its
@@ -72,17 +73,13 @@ pub fn sentence_table(
     captions: &[String],
     batch: usize,
     mut progress: impl FnMut(usize),
-) -> Result<Vec<Vec<f32>>, String> {
+) -> Result<Vec<Vec<f32>>, EvalError> {
     let mut out = Vec::with_capacity(captions.len());
     for chunk in captions.chunks(batch.max(1)) {
-        let tokens = chunk
-            .iter()
-            .map(|c| encoder.tokenizer().encode(c))
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| e.to_string())?;
-        let e = encoder.forward(tokens).map_err(|e| e.to_string())?.sentence_embeddings();
+        let tokens = chunk.iter().map(|c| encoder.tokenizer().encode(c)).collect::<Result<Vec<_>, _>>()?;
+        let e = encoder.forward(tokens)?.sentence_embeddings();
         let h = e.dims()[1];
-        let v: Vec<f32> = e.into_data().try_into_vec_as().map_err(|e| format!("{e:?}"))?;
+        let v: Vec<f32> = e.into_data().try_into_vec_as().map_err(|e| EvalError::Tensor(format!("{e:?}")))?;
         out.extend(v.chunks(h).map(<[f32]>::to_vec));
         progress(out.len());
     }
@@ -245,19 +242,21 @@ pub fn train(
     table: &[Vec<f32>],
     out: &Path,
     mut progress: impl FnMut(usize, f64),
-) -> Result<EvalValidation, String> {
+) -> Result<EvalValidation, EvalError> {
     let labelled: Vec<&EvalClip> = train.iter().filter(|c| c.label.is_some()).collect();
     if train.len() < cfg.batch_size || labelled.len() < cfg.batch_size || val.is_empty() {
-        return Err(format!(
+        return Err(EvalError::TooFew(format!(
             "too few clips for batches of {}: {} train ({} labelled), {} val",
             cfg.batch_size,
             train.len(),
             labelled.len(),
             val.len()
-        ));
+        )));
     }
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
-    let mut log = std::fs::File::create(out.join("log.jsonl")).map_err(|e| e.to_string())?;
+    let io = |path: PathBuf| move |source| EvalError::Io { path, source };
+    std::fs::create_dir_all(out).map_err(io(out.into()))?;
+    let log_path = out.join("log.jsonl");
+    let mut log = std::fs::File::create(&log_path).map_err(io(log_path.clone()))?;
     device.seed(cfg.seed);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut model = cfg.evaluator.init(device)?;
@@ -274,29 +273,29 @@ pub fn train(
             + classification(&model, &labels, cfg, &mut rng, device);
         let v = loss.clone().into_scalar::<f32>() as f64;
         if !v.is_finite() {
-            return Err(format!("step {step}: the evaluator's loss is {v} (diverged)"));
+            return Err(EvalError::Diverged { step, loss: v });
         }
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         model = optim.step(lr, model, grads);
         (sum, n) = (sum + v, n + 1);
         progress(step, v);
         if step % 50 == 0 {
-            writeln!(log, "{}", serde_json::json!({"kind": "train", "step": step, "loss": sum / n as f64, "steps_per_s": n as f64 / t0.elapsed().as_secs_f64()})).map_err(|e| e.to_string())?;
+            writeln!(log, "{}", serde_json::json!({"kind": "train", "step": step, "loss": sum / n as f64, "steps_per_s": n as f64 / t0.elapsed().as_secs_f64()})).map_err(io(log_path.clone()))?;
             (sum, n, t0) = (0.0, 0, Instant::now());
         }
         if step % cfg.val_every.max(1) == 0 || step == cfg.steps {
             let valid = model.valid();
             let r = validate(&valid, val, table, dim, &valid.motion.devices()[0]);
             writeln!(log, "{}", serde_json::json!({"kind": "val", "step": step, "val": r}))
-                .map_err(|e| e.to_string())?;
+                .map_err(io(log_path.clone()))?;
             if best.is_none_or(|b| r.r_precision_top3 + r.label_accuracy > b.r_precision_top3 + b.label_accuracy) {
                 best = Some(r);
-                std::fs::write(out.join("evaluator.bin"), valid.to_bytes(&cfg.evaluator)?)
-                    .map_err(|e| e.to_string())?;
+                let path = out.join("evaluator.bin");
+                std::fs::write(&path, valid.to_bytes(&cfg.evaluator)?).map_err(io(path.clone()))?;
             }
         }
     }
-    best.ok_or_else(|| "no validation ran".into())
+    best.ok_or_else(|| EvalError::TooFew("no validation ran".into()))
 }
 
 #[cfg(test)]
@@ -349,6 +348,7 @@ mod tests {
         assert!(log.contains("\"val\""));
         assert!(train(&device.clone().autodiff(), &cfg, &clips(4, 1), &clips(4, 2), &table, &dir, |_, _| {})
             .unwrap_err()
+            .to_string()
             .contains("too few"));
         let _ = std::fs::remove_dir_all(dir);
     }

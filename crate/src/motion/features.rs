@@ -7,6 +7,7 @@
 
 use super::kinematics::{inverse_kinematics, uniform_skeleton, Pose};
 use super::quat::*;
+use super::MotionError;
 use crate::skeleton::Skeleton;
 
 /// Velocity threshold (squared metres per frame) for foot contacts, as used to build HumanML3D.
@@ -107,20 +108,24 @@ pub fn canonicalize(skel: &Skeleton, joints: &[Pose]) -> Vec<Pose> {
 
 /// HumanML3D's `process_file`: F frames of joint positions (metres, Y up)
 /// to F-1 feature rows. Also returns the canonical positions.
-pub fn process_file(skel: &Skeleton, joints: &[Pose], feet_threshold: f64) -> Result<(Features, Vec<Pose>), String> {
+pub fn process_file(
+    skel: &Skeleton,
+    joints: &[Pose],
+    feet_threshold: f64,
+) -> Result<(Features, Vec<Pose>), MotionError> {
     if joints.len() < 2 {
-        return Err(format!("a clip needs at least 2 frames, got {}", joints.len()));
+        return Err(MotionError::TooShort(joints.len()));
     }
     if joints.iter().any(|p| p.len() != skel.num_joints()) {
-        return Err(format!("every frame needs {} joints", skel.num_joints()));
+        return Err(MotionError::JointCount(skel.num_joints()));
     }
     if joints.iter().flatten().flatten().any(|v| !v.is_finite()) {
-        return Err("joint positions contain NaN or infinity".into());
+        return Err(MotionError::NotFinite);
     }
     let global = canonicalize(skel, joints);
     let features = extract_features(skel, &global, feet_threshold);
     if features.data.iter().any(|v| !v.is_finite()) {
-        return Err("features contain NaN (degenerate pose: zero-length bone or collinear hips)".into());
+        return Err(MotionError::Degenerate);
     }
     Ok((features, global))
 }

@@ -1,6 +1,7 @@
 //! Z-normalisation of features with a dataset's Mean/Std.
 
 use super::features::Features;
+use super::MotionError;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Normalizer {
@@ -9,15 +10,15 @@ pub struct Normalizer {
 }
 
 impl Normalizer {
-    pub fn new(mean: Vec<f32>, std: Vec<f32>) -> Result<Self, String> {
+    pub fn new(mean: Vec<f32>, std: Vec<f32>) -> Result<Self, MotionError> {
         if mean.len() != std.len() {
-            return Err(format!("Mean has {} values but Std has {}", mean.len(), std.len()));
+            return Err(MotionError::StatsLength { mean: mean.len(), std: std.len() });
         }
-        if let Some(i) = std.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
-            return Err(format!("Std[{i}] = {} is not a positive number", std[i]));
+        if let Some(index) = std.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
+            return Err(MotionError::Std { index, value: std[index] });
         }
         if mean.iter().any(|m| !m.is_finite()) {
-            return Err("Mean contains NaN or infinity".into());
+            return Err(MotionError::Mean);
         }
         Ok(Normalizer { mean, std })
     }
@@ -51,8 +52,8 @@ impl Normalizer {
     /// Statistics over many clips, HumanML3D-style (`cal_mean_variance.ipynb`):
     /// per-channel mean; each feature group's std replaced by its average over
     /// the group, so a group keeps its internal proportions.
-    pub fn fit(clips: &[&Features], joints: usize) -> Result<Self, String> {
-        let dim = clips.first().ok_or("no clips to compute Mean/Std from")?.dim;
+    pub fn fit(clips: &[&Features], joints: usize) -> Result<Self, MotionError> {
+        let dim = clips.first().ok_or(MotionError::NoClips)?.dim;
         let (mut sum, mut sq, mut n) = (vec![0f64; dim], vec![0f64; dim], 0usize);
         for f in clips {
             for t in 0..f.frames() {

@@ -145,7 +145,7 @@ impl Salad {
         }
         let mean = npy::read_bytes(get("Mean.npy")?).map_err(|e| arg(format!("Mean.npy: {e}")))?;
         let std = npy::read_bytes(get("Std.npy")?).map_err(|e| arg(format!("Std.npy: {e}")))?;
-        let normalizer = Normalizer::new(mean.data, std.data).map_err(arg)?;
+        let normalizer = Normalizer::new(mean.data, std.data).map_err(|e| arg(e.to_string()))?;
         if normalizer.dim() != vae.feature_dim() {
             return Err(arg(format!("Mean/Std have {} channels, the VAE {}", normalizer.dim(), vae.feature_dim())));
         }
@@ -195,12 +195,13 @@ pub fn write_bundle(
     mut files: BTreeMap<String, Vec<u8>>,
     description: &str,
     limits: Limits,
-) -> Result<(), String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+) -> Result<(), SaladError> {
+    let file = |path: std::path::PathBuf| move |e: std::io::Error| SaladError::File { path, message: e.to_string() };
+    std::fs::create_dir_all(dir).map_err(file(dir.into()))?;
     let manifest = BundleManifest::describe(&files, description, limits);
-    files.insert(BUNDLE_MANIFEST.into(), serde_json::to_vec_pretty(&manifest).map_err(|e| e.to_string())?);
+    files.insert(BUNDLE_MANIFEST.into(), serde_json::to_vec_pretty(&manifest).expect("a manifest serialises"));
     for (n, b) in &files {
-        std::fs::write(dir.join(n), b).map_err(|e| format!("{}: {e}", dir.join(n).display()))?;
+        std::fs::write(dir.join(n), b).map_err(file(dir.join(n)))?;
     }
     Ok(())
 }

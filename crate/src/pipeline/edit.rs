@@ -83,9 +83,10 @@ impl Salad {
                 }
                 (CrossEdit::Reweight { tokens: word_tokens(src, word)?, scale: *scale }, src.clone())
             }
-            Edit::Mirror { mode } => {
-                (CrossEdit::Mirror { mode: MirrorMode::parse(mode).map_err(SaladError::Argument)? }, src.clone())
-            }
+            Edit::Mirror { mode } => (
+                CrossEdit::Mirror { mode: MirrorMode::parse(mode).map_err(|e| SaladError::Argument(e.to_string()))? },
+                src.clone(),
+            ),
         })
     }
 
@@ -102,7 +103,7 @@ impl Salad {
         let src = self.text.tokenizer().encode(&g.prompt)?;
         let (cross, tgt) = self.plan(&src, &r.edit)?;
         let t = g.frames / 4;
-        let ddim = Ddim::new(self.schedule.clone(), g.steps).map_err(SaladError::Argument)?;
+        let ddim = Ddim::new(self.schedule.clone(), g.steps).map_err(|e| SaladError::Argument(e.to_string()))?;
         let ctrl = EditController::new(cross, r.self_attn_fraction, g.steps, t);
         let n = ctrl.generations();
         let uncond = self.text.tokenizer().unconditional();

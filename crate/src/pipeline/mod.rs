@@ -36,6 +36,9 @@ pub enum SaladError {
     Model(#[from] VaeError),
     #[error("cancelled")]
     Cancelled,
+    /// A file that could not be written or read, with the system's reason.
+    #[error("{}: {message}", path.display())]
+    File { path: std::path::PathBuf, message: String },
 }
 
 /// The whole model on one device.

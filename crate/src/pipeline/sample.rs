@@ -105,7 +105,7 @@ impl Salad {
         let tokens = rs.iter().map(|r| self.text.tokenizer().encode(&r.prompt)).collect::<Result<Vec<_>, _>>()?;
         let frames: Vec<usize> = rs.iter().map(|r| r.frames / 4).collect();
         let t_max = *frames.iter().max().unwrap();
-        let ddim = Ddim::new(self.schedule.clone(), first.steps).map_err(SaladError::Argument)?;
+        let ddim = Ddim::new(self.schedule.clone(), first.steps).map_err(|e| SaladError::Argument(e.to_string()))?;
         let uncond = self.text.tokenizer().unconditional();
         let prompts = rs.iter().map(|_| uncond.clone()).chain(tokens.iter().cloned()).collect();
         let cond = self.conditioning(prompts, frames.iter().chain(&frames).copied().collect())?;

@@ -158,34 +158,38 @@ fn project(p: &[f64; 3], cam: [f64; 2]) -> [f64; 3] {
     [p[0] * cam[1] - p[2] * cam[0], p[1], p[0] * cam[0] + p[2] * cam[1]]
 }
 
-fn validate(rows: &[StripRow], skel: &Skeleton, opts: &StripOptions) -> Result<(), String> {
+/// Why a strip could not be drawn or written.
+#[derive(Debug, thiserror::Error)]
+pub enum StripError {
+    #[error("render_strip: {0}")]
+    Input(String),
+    #[error("render_strip: cannot allocate a {0}x{1} image")]
+    Allocate(u32, u32),
+    #[error("render_strip: PNG encoding failed: {0}")]
+    Png(String),
+    #[error("save_strip: cannot write {}: {source}", path.display())]
+    Io { path: std::path::PathBuf, source: std::io::Error },
+}
+
+fn validate(rows: &[StripRow], skel: &Skeleton, opts: &StripOptions) -> Result<(), StripError> {
+    let bad = |m: String| Err(StripError::Input(m));
     if rows.is_empty() {
-        return Err("render_strip: no rows to render".into());
+        return bad("no rows to render".into());
     }
     if opts.panels == 0 || opts.panel_size < 32 {
-        return Err(format!(
-            "render_strip: need panels >= 1 and panel_size >= 32, got {} and {}",
-            opts.panels, opts.panel_size
-        ));
+        return bad(format!("need panels >= 1 and panel_size >= 32, got {} and {}", opts.panels, opts.panel_size));
     }
     let nj = skel.num_joints();
     for (r, row) in rows.iter().enumerate() {
         if row.frames.is_empty() {
-            return Err(format!("render_strip: row {r} ({:?}) has no frames", row.title));
+            return bad(format!("row {r} ({:?}) has no frames", row.title));
         }
         for (f, frame) in row.frames.iter().enumerate() {
             if frame.len() != nj {
-                return Err(format!(
-                    "render_strip: row {r} ({:?}) frame {f} has {} joints, expected {nj}",
-                    row.title,
-                    frame.len()
-                ));
+                return bad(format!("row {r} ({:?}) frame {f} has {} joints, expected {nj}", row.title, frame.len()));
             }
             if let Some(j) = frame.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
-                return Err(format!(
-                    "render_strip: row {r} ({:?}) frame {f} joint {j} has a non-finite position",
-                    row.title
-                ));
+                return bad(format!("row {r} ({:?}) frame {f} joint {j} has a non-finite position", row.title));
             }
         }
     }
@@ -197,7 +201,7 @@ fn validate(rows: &[StripRow], skel: &Skeleton, opts: &StripOptions) -> Result<(
 /// trajectory and the body height (never letting the body shrink below about
 /// 60% of the panel height; longer trips then slide the window along with time,
 /// the world-fixed ground ticks showing the travel).
-pub fn render_strip(rows: &[StripRow], skel: &Skeleton, opts: &StripOptions) -> Result<Vec<u8>, String> {
+pub fn render_strip(rows: &[StripRow], skel: &Skeleton, opts: &StripOptions) -> Result<Vec<u8>, StripError> {
     validate(rows, skel, opts)?;
     let ps = opts.panel_size as f32;
     let scale_txt: f32 = if opts.panel_size >= 240 { 2.0 } else { 1.0 };
@@ -206,8 +210,7 @@ pub fn render_strip(rows: &[StripRow], skel: &Skeleton, opts: &StripOptions) -> 
     let row_h = title_h + ps + label_h;
     let width = opts.panels as u32 * opts.panel_size;
     let height = (rows.len() as f32 * row_h) as u32;
-    let pm =
-        Pixmap::new(width, height).ok_or_else(|| format!("render_strip: cannot allocate a {width}x{height} image"))?;
+    let pm = Pixmap::new(width, height).ok_or(StripError::Allocate(width, height))?;
     let mut cv = Canvas { pm };
     cv.pm.fill(Color::from_rgba8(BG[0], BG[1], BG[2], 255));
 
@@ -302,7 +305,7 @@ pub fn render_strip(rows: &[StripRow], skel: &Skeleton, opts: &StripOptions) -> 
             cv.text(lx.round(), py0 + ps + 2.0, &label, scale_txt, INK);
         }
     }
-    cv.pm.encode_png().map_err(|e| format!("render_strip: PNG encoding failed: {e}"))
+    cv.pm.encode_png().map_err(|e| StripError::Png(e.to_string()))
 }
 
 /// [`render_strip`] written to `path`.
@@ -311,9 +314,9 @@ pub fn save_strip(
     rows: &[StripRow],
     skel: &Skeleton,
     opts: &StripOptions,
-) -> Result<(), String> {
+) -> Result<(), StripError> {
     let png = render_strip(rows, skel, opts)?;
-    std::fs::write(path, png).map_err(|e| format!("save_strip: cannot write {}: {e}", path.display()))
+    std::fs::write(path, png).map_err(|source| StripError::Io { path: path.into(), source })
 }
 
 #[cfg(test)]
@@ -444,13 +447,15 @@ mod tests {
         assert!(render_strip(&[], &HUMANML3D, &opts).is_err());
         let mut frames = walk(5, 1.0);
         frames[3].pop();
-        let e = render_strip(&[StripRow { title: "short".into(), frames: &frames }], &HUMANML3D, &opts).unwrap_err();
+        let e = render_strip(&[StripRow { title: "short".into(), frames: &frames }], &HUMANML3D, &opts)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("row 0") && e.contains("frame 3") && e.contains("21 joints"), "{e}");
         let mut frames = walk(5, 1.0);
         frames[2][7][1] = f64::NAN;
         let ok = walk(5, 1.0);
         let rows = [StripRow { title: "ok".into(), frames: &ok }, StripRow { title: "nan".into(), frames: &frames }];
-        let e = render_strip(&rows, &HUMANML3D, &opts).unwrap_err();
+        let e = render_strip(&rows, &HUMANML3D, &opts).unwrap_err().to_string();
         assert!(e.contains("row 1") && e.contains("frame 2") && e.contains("non-finite"), "{e}");
         let empty: Vec<Vec<[f64; 3]>> = vec![];
         assert!(render_strip(&[StripRow { title: "e".into(), frames: &empty }], &HUMANML3D, &opts).is_err());

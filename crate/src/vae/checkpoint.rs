@@ -23,6 +23,7 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 use super::{Vae, VaeConfig};
+use crate::training::TrainError;
 
 /// A ChaCha8 stream position, in JSON-safe form.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -38,8 +39,9 @@ impl RngState {
         RngState { seed: rng.get_seed(), stream: rng.get_stream(), word_pos: rng.get_word_pos().to_string() }
     }
 
-    pub fn restore(&self) -> Result<ChaCha8Rng, String> {
-        let pos: u128 = self.word_pos.parse().map_err(|e| format!("bad RNG position {:?}: {e}", self.word_pos))?;
+    /// The generator again; an error if `word_pos` is not a number.
+    pub fn restore(&self) -> Result<ChaCha8Rng, std::num::ParseIntError> {
+        let pos: u128 = self.word_pos.parse()?;
         let mut rng = ChaCha8Rng::from_seed(self.seed);
         rng.set_stream(self.stream);
         rng.set_word_pos(pos);
@@ -66,18 +68,19 @@ fn dir(out_dir: &Path, name: &str) -> PathBuf {
 }
 
 /// Writes a checkpoint of `model`, `optim` and `state` into `out_dir`.
-pub fn save(out_dir: &Path, model: &Vae, optim: &ModuleOptimizer, state: &TrainState) -> Result<(), String> {
+pub fn save(out_dir: &Path, model: &Vae, optim: &ModuleOptimizer, state: &TrainState) -> Result<(), TrainError> {
     let (tmp, cur, old) = (dir(out_dir, "checkpoint.tmp"), dir(out_dir, "checkpoint"), dir(out_dir, "checkpoint.old"));
-    let io = |p: &Path, e: std::io::Error| format!("{}: {e}", p.display());
+    let io = |p: &Path, source: std::io::Error| TrainError::Io { path: p.to_path_buf(), source };
+    let ckpt = |message: String| TrainError::Checkpoint { path: tmp.clone(), message };
     if tmp.exists() {
         fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
     }
     fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
-    let model_bytes = model.clone().into_record().into_bytes().map_err(|e| format!("model record: {e}"))?;
+    let model_bytes = model.clone().into_record().into_bytes().map_err(|e| ckpt(format!("model record: {e}")))?;
     fs::write(tmp.join("model.bpk"), &*model_bytes).map_err(|e| io(&tmp, e))?;
-    let optim_bytes = optim.into_bytes().map_err(|e| format!("optimizer record: {e}"))?;
+    let optim_bytes = optim.into_bytes().map_err(|e| ckpt(format!("optimizer record: {e}")))?;
     fs::write(tmp.join("optim.bpk"), &*optim_bytes).map_err(|e| io(&tmp, e))?;
-    let json = serde_json::to_vec_pretty(state).map_err(|e| e.to_string())?;
+    let json = serde_json::to_vec_pretty(state).expect("a train state serialises");
     fs::write(tmp.join("state.json"), json).map_err(|e| io(&tmp, e))?;
     if old.exists() {
         fs::remove_dir_all(&old).map_err(|e| io(&old, e))?;
@@ -101,7 +104,7 @@ pub struct Loaded {
 
 /// Reads the checkpoint in `out_dir` (if any) onto `device`; `optim` is a
 /// fresh optimizer of the right kind that receives the saved state.
-pub fn load(out_dir: &Path, optim: ModuleOptimizer, device: &Device) -> Result<Option<Loaded>, String> {
+pub fn load(out_dir: &Path, optim: ModuleOptimizer, device: &Device) -> Result<Option<Loaded>, TrainError> {
     let cur = dir(out_dir, "checkpoint");
     let old = dir(out_dir, "checkpoint.old");
     let d = if cur.join("state.json").exists() {
@@ -111,18 +114,18 @@ pub fn load(out_dir: &Path, optim: ModuleOptimizer, device: &Device) -> Result<O
     } else {
         return Ok(None);
     };
-    let read = |name: &str| fs::read(d.join(name)).map_err(|e| format!("{}: {e}", d.join(name).display()));
+    let read = |name: &str| fs::read(d.join(name)).map_err(|source| TrainError::Io { path: d.join(name), source });
+    let ckpt = |message: String| TrainError::Checkpoint { path: d.clone(), message };
     let state: TrainState =
-        serde_json::from_slice(&read("state.json")?).map_err(|e| format!("{}: corrupt state: {e}", d.display()))?;
+        serde_json::from_slice(&read("state.json")?).map_err(|e| ckpt(format!("corrupt state: {e}")))?;
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(read("model.bpk")?))
-        .map_err(|e| format!("{}: corrupt model record: {e}", d.display()))?;
-    let model = Vae::new(&state.vae, device)
-        .map_err(|e| e.to_string())?
+        .map_err(|e| ckpt(format!("corrupt model record: {e}")))?;
+    let model = Vae::new(&state.vae, device)?
         .try_load_record(record)
-        .map_err(|e| format!("{}: model record does not fit: {e}", d.display()))?;
+        .map_err(|e| ckpt(format!("model record does not fit: {e}")))?;
     let optim = optim
         .from_bytes(Bytes::from_bytes_vec(read("optim.bpk")?))
-        .map_err(|e| format!("{}: corrupt optimizer record: {e}", d.display()))?;
+        .map_err(|e| ckpt(format!("corrupt optimizer record: {e}")))?;
     Ok(Some(Loaded { model, optim, state }))
 }
 

@@ -34,15 +34,16 @@ impl VaeConfig {
         Self::paper()
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), super::VaeError> {
+        let bad = |m: String| Err(super::VaeError::Config(m));
         if self.latent_dim == 0 {
-            return Err("latent_dim must be positive".into());
+            return bad("latent_dim must be positive".into());
         }
         if self.kernel_size.is_multiple_of(2) {
-            return Err(format!("kernel_size must be odd, got {}", self.kernel_size));
+            return bad(format!("kernel_size must be odd, got {}", self.kernel_size));
         }
         if !(0.0..1.0).contains(&self.dropout) {
-            return Err(format!("dropout must be in [0, 1), got {}", self.dropout));
+            return bad(format!("dropout must be in [0, 1), got {}", self.dropout));
         }
         Ok(())
     }

@@ -90,7 +90,12 @@ pub fn mpjpe_mm(a: &Features, b: &Features, joints: usize) -> (f64, usize) {
 }
 
 /// MPJPE and loss of `vae` (not on an autodiff device) over RAW clips.
-pub fn validate(vae: &Vae, clips: &[&Features], norm: &Normalizer, weights: &LossWeights) -> Result<ValStats, String> {
+pub fn validate(
+    vae: &Vae,
+    clips: &[&Features],
+    norm: &Normalizer,
+    weights: &LossWeights,
+) -> Result<ValStats, VaeError> {
     let joints = (norm.dim() + 1) / 12;
     let (mut err_sum, mut poses) = (0.0f64, 0usize);
     let mut loss = LossValues::default();
@@ -99,7 +104,7 @@ pub fn validate(vae: &Vae, clips: &[&Features], norm: &Normalizer, weights: &Los
         if clip.frames() < TIME_DOWNSAMPLE {
             continue;
         }
-        let (recon, out, x) = run(vae, clip, norm).map_err(|e| e.to_string())?;
+        let (recon, out, x) = run(vae, clip, norm)?;
         let n = recon.frames();
         let truth = Features { dim: clip.dim, data: clip.data[..n * clip.dim].to_vec() };
         let (e, p) = mpjpe_mm(&recon, &truth, joints);

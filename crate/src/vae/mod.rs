@@ -8,9 +8,9 @@
 //! - [`pool`]: STPool / STUnpool over the 22 → 12 → 7 hierarchy;
 //! - [`model`]: the VAE; [`store`]: its weights file (also in wasm);
 //! - [`loss`]: the training objective; [`eval`]: reconstruction and MPJPE;
-//! - `train`, `checkpoint`: the training loop and its checkpoints (native only).
+//! - `train`, `checkpoint`: the training loop and its checkpoints (feature `train`).
 
-#[cfg(not(target_arch = "wasm32"))]
+#[cfg(feature = "train")]
 pub mod checkpoint;
 pub mod config;
 pub mod conv;
@@ -20,17 +20,17 @@ pub mod loss;
 pub mod model;
 pub mod pool;
 pub mod store;
-#[cfg(not(target_arch = "wasm32"))]
+#[cfg(feature = "train")]
 pub mod train;
 
-#[cfg(all(test, not(target_arch = "wasm32")))]
+#[cfg(all(test, feature = "train"))]
 pub(crate) mod train_tests;
 
 pub use config::VaeConfig;
 pub use eval::{decode_features, encode_features, mpjpe_mm, reconstruct, validate, ValStats};
 pub use loss::{vae_loss, LossValues, LossWeights, VaeLoss};
 pub use model::{reparameterize, Vae, VaeOutput, TIME_DOWNSAMPLE};
-#[cfg(not(target_arch = "wasm32"))]
+#[cfg(feature = "train")]
 pub use train::{train, train_on, TrainConfig, TrainReport};
 
 /// Errors of the VAE: bad shapes, bad configs, bad weights files.

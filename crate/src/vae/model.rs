@@ -73,7 +73,7 @@ impl Vae {
         topo: &Topology,
         device: &Device,
     ) -> Result<Self, VaeError> {
-        config.validate().map_err(VaeError::Config)?;
+        config.validate()?;
         if topo.levels.len() < 2 || topo.levels[0].len() != skel.num_joints() {
             return Err(VaeError::Config("topology does not match the skeleton".into()));
         }

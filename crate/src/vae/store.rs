@@ -20,15 +20,15 @@ impl Vae {
 
     /// The weights file with the parameters stored as `dtype` (F32 or F16).
     pub fn to_bytes_as(&self, dtype: DType) -> Result<Vec<u8>, VaeError> {
-        let params = crate::store::params_to_bytes(self, dtype).map_err(VaeError::Format)?;
-        crate::store::pack(MAGIC, VERSION, &self.config, &params).map_err(VaeError::Format)
+        let params = crate::store::params_to_bytes(self, dtype).map_err(|e| VaeError::Format(e.to_string()))?;
+        crate::store::pack(MAGIC, VERSION, &self.config, &params).map_err(|e| VaeError::Format(e.to_string()))
     }
 
     /// Rebuilds a VAE from [`Vae::to_bytes`]'s output, on `device`.
     pub fn load_bytes(bytes: &[u8], device: &Device) -> Result<Self, VaeError> {
         let (config, record) = split(bytes)?;
         let mut vae = Vae::new(&config, device)?;
-        crate::store::params_from_bytes(&mut vae, record, "VAE").map_err(VaeError::Format)?;
+        crate::store::params_from_bytes(&mut vae, record, "VAE").map_err(|e| VaeError::Format(e.to_string()))?;
         Ok(vae)
     }
 
@@ -50,7 +50,7 @@ impl Vae {
 
 /// Splits a weights file into its config and its parameter record.
 fn split(bytes: &[u8]) -> Result<(VaeConfig, &[u8]), VaeError> {
-    crate::store::unpack(MAGIC, VERSION, bytes, "VAE").map_err(VaeError::Format)
+    crate::store::unpack(MAGIC, VERSION, bytes, "VAE").map_err(|e| VaeError::Format(e.to_string()))
 }
 
 #[cfg(test)]

@@ -24,6 +24,7 @@ use super::loss::{vae_loss, LossValues, LossWeights};
 use super::{Vae, VaeConfig};
 use crate::motion::normalize::Normalizer;
 use crate::motion::Features;
+use crate::training::TrainError;
 
 const JOINTS: usize = 22;
 
@@ -156,15 +157,15 @@ impl<'a> WindowSampler<'a> {
 
     /// As [`WindowSampler::new`], each clip drawn in proportion to its weight
     /// (`weights[i]` for `clips[i]`; see [`crate::data::balance`]).
-    pub fn weighted(clips: &'a [Features], window: usize, weights: &[f64]) -> Result<(Self, usize), String> {
+    pub fn weighted(clips: &'a [Features], window: usize, weights: &[f64]) -> Result<(Self, usize), TrainError> {
         if weights.len() != clips.len() {
-            return Err(format!("{} clip weights for {} clips", weights.len(), clips.len()));
+            return Err(TrainError::Config(format!("{} clip weights for {} clips", weights.len(), clips.len())));
         }
         let (mut s, skipped) = Self::new(clips, window);
         let kept = clips.iter().zip(weights).filter(|(c, _)| c.frames() >= window).map(|(_, &w)| w);
         let sums = crate::data::balance::running_sums(kept);
         if sums.last().is_none_or(|&t| t <= 0.0) {
-            return Err("every clip weight is zero".into());
+            return Err(TrainError::Config("every clip weight is zero".into()));
         }
         s.weights = Some(sums);
         Ok((s, skipped))
@@ -199,20 +200,20 @@ impl<'a> WindowSampler<'a> {
     }
 }
 
-/// One optimisation step on the normalised batch `x`; returns the loss terms.
+/// Optimisation step `step` on the normalised batch `x`; returns the loss terms.
 pub fn train_step(
     model: Vae,
     optim: &mut ModuleOptimizer,
     x: Tensor<3>,
     rng: &mut ChaCha8Rng,
     weights: &LossWeights,
-    lr: f64,
-) -> Result<(Vae, LossValues), String> {
-    let out = model.forward(x.clone(), rng).map_err(|e| e.to_string())?;
+    (lr, step): (f64, usize),
+) -> Result<(Vae, LossValues), TrainError> {
+    let out = model.forward(x.clone(), rng)?;
     let loss = vae_loss(&out, x, weights, JOINTS);
     let values = loss.values();
     if !values.total.is_finite() {
-        return Err(format!("the loss is {} (diverged); lower the learning rate", values.total));
+        return Err(TrainError::Diverged { step, loss: values.total as f64 });
     }
     let grads = GradientsParams::from_grads(loss.total.backward(), &model);
     Ok((optim.step(lr, model, grads), values))
@@ -226,7 +227,7 @@ pub fn train(
     normalizer: &Normalizer,
     out_dir: &Path,
     resume: bool,
-) -> Result<TrainReport, String> {
+) -> Result<TrainReport, TrainError> {
     train_on(&Device::flex().autodiff(), cfg, train, val, normalizer, out_dir, resume)
 }
 
@@ -251,22 +252,23 @@ pub fn train_on(
     normalizer: &Normalizer,
     out_dir: &Path,
     resume: bool,
-) -> Result<TrainReport, String> {
+) -> Result<TrainReport, TrainError> {
     if !cfg.window.is_multiple_of(super::TIME_DOWNSAMPLE) || cfg.window == 0 || cfg.batch_size == 0 {
-        return Err(format!("window {} must be a positive multiple of 4, batch size positive", cfg.window));
+        let m = format!("window {} must be a positive multiple of 4, batch size positive", cfg.window);
+        return Err(TrainError::Config(m));
     }
     if normalizer.dim() != 12 * JOINTS - 1 {
-        return Err(format!("the normalizer has {} channels, expected 263", normalizer.dim()));
+        return Err(TrainError::Config(format!("the normalizer has {} channels, expected 263", normalizer.dim())));
     }
     if let Some(c) = train.iter().chain(val).find(|c| c.dim != normalizer.dim()) {
-        return Err(format!("a clip has {} channels, expected {}", c.dim, normalizer.dim()));
+        return Err(TrainError::Config(format!("a clip has {} channels, expected {}", c.dim, normalizer.dim())));
     }
     let (sampler, skipped_train) = match &cfg.clip_weights {
         None => WindowSampler::new(train, cfg.window),
         Some(w) => WindowSampler::weighted(train, cfg.window, w)?,
     };
     if sampler.is_empty() {
-        return Err(format!("no training clip has {} frames or more", cfg.window));
+        return Err(TrainError::Config(format!("no training clip has {} frames or more", cfg.window)));
     }
     let val_kept: Vec<&Features> = val.iter().filter(|c| c.frames() >= cfg.window).collect();
     let skipped_val = val.len() - val_kept.len();
@@ -277,20 +279,21 @@ pub fn train_on(
             cfg.window
         );
     }
-    fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
-    let cfg_json = serde_json::to_value(cfg).map_err(|e| e.to_string())?;
-    fs::write(out_dir.join("train_config.json"), serde_json::to_vec_pretty(&cfg_json).unwrap())
-        .map_err(|e| format!("{}: {e}", out_dir.display()))?;
+    let io = |path: PathBuf| move |source| TrainError::Io { path, source };
+    fs::create_dir_all(out_dir).map_err(io(out_dir.into()))?;
+    let cfg_json = serde_json::to_value(cfg).expect("a train config serialises");
+    let cfg_path = out_dir.join("train_config.json");
+    fs::write(&cfg_path, serde_json::to_vec_pretty(&cfg_json).unwrap()).map_err(io(cfg_path.clone()))?;
 
     // Fresh start or resume.
     let loaded = if resume { checkpoint::load(out_dir, cfg.optimizer(), device)? } else { None };
     let (mut model, mut optim, mut state) = match loaded {
         Some(l) => {
             if l.state.vae != cfg.vae {
-                return Err(format!(
+                return Err(TrainError::Config(format!(
                     "the checkpoint's VAE config {:?} differs from the requested {:?}",
                     l.state.vae, cfg.vae
-                ));
+                )));
             }
             (l.model, l.optim, l.state)
         }
@@ -298,18 +301,18 @@ pub fn train_on(
             device.seed(cfg.seed);
             let model = match &cfg.init {
                 Some(path) => {
-                    let m = Vae::load_weights(path, device).map_err(|e| e.to_string())?;
+                    let m = Vae::load_weights(path, device)?;
                     if m.config != cfg.vae {
-                        return Err(format!(
+                        return Err(TrainError::Config(format!(
                             "{}: its VAE config {:?} differs from the requested {:?}",
                             path.display(),
                             m.config,
                             cfg.vae
-                        ));
+                        )));
                     }
                     m
                 }
-                None => Vae::new(&cfg.vae, device).map_err(|e| e.to_string())?,
+                None => Vae::new(&cfg.vae, device)?,
             };
             let rng = RngState::of(&ChaCha8Rng::seed_from_u64(cfg.seed));
             let state = TrainState {
@@ -325,15 +328,15 @@ pub fn train_on(
     };
     let resumed_from = (state.step > 0).then_some(state.step);
     state.train_config = cfg_json;
-    let mut rng = state.rng.restore()?;
+    let mut rng = state.rng.restore().map_err(|e| TrainError::Checkpoint {
+        path: out_dir.join("checkpoint"),
+        message: format!("bad RNG position {:?}: {e}", state.rng.word_pos),
+    })?;
     // Dropout masks come from the backend's generator, which cannot be saved: reseed it per run.
     device.seed(cfg.seed ^ (state.step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
 
-    let mut log = OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(out_dir.join("log.jsonl"))
-        .map_err(|e| format!("{}: {e}", out_dir.display()))?;
+    let log_path = out_dir.join("log.jsonl");
+    let mut log = OpenOptions::new().create(true).append(true).open(&log_path).map_err(io(log_path.clone()))?;
     let weights_path = out_dir.join("vae.bin");
     let started = Instant::now();
     let elapsed_before = state.elapsed_s;
@@ -349,8 +352,7 @@ pub fn train_on(
         let lr = cfg.lr_at(state.step);
         let data = sampler.batch(&mut rng, cfg.batch_size, normalizer);
         let x = Tensor::from_data(TensorData::new(data, [cfg.batch_size, cfg.window, normalizer.dim()]), device);
-        let (m, v) = train_step(model, &mut optim, x, &mut rng, &cfg.loss, lr)
-            .map_err(|e| format!("step {}: {e}", state.step))?;
+        let (m, v) = train_step(model, &mut optim, x, &mut rng, &cfg.loss, (lr, state.step))?;
         model = m;
         state.step += 1;
         sum.add(&v);
@@ -364,7 +366,7 @@ pub fn train_on(
             last_train = sum.scaled(1.0 / n_sum as f32);
             let rate = n_sum as f64 / t_log.elapsed().as_secs_f64();
             let row = serde_json::json!({"kind": "train", "step": state.step, "lr": lr, "steps_per_s": rate, "loss": last_train});
-            writeln!(log, "{row}").map_err(|e| e.to_string())?;
+            writeln!(log, "{row}").map_err(io(log_path.clone()))?;
             (sum, n_sum, t_log) = (LossValues::default(), 0, Instant::now());
         }
         let done = state.step == cfg.max_steps;
@@ -377,10 +379,10 @@ pub fn train_on(
                 state.step, stats.mpjpe_mm, stats.loss.total
             ));
             writeln!(log, "{}", serde_json::json!({"kind": "val", "step": state.step, "val": stats}))
-                .map_err(|e| e.to_string())?;
+                .map_err(io(log_path.clone()))?;
             if state.best_mpjpe_mm.is_none_or(|b| stats.mpjpe_mm < b) {
                 state.best_mpjpe_mm = Some(stats.mpjpe_mm);
-                model.valid().save_weights(&out_dir.join("vae_best.bin")).map_err(|e| e.to_string())?;
+                model.valid().save_weights(&out_dir.join("vae_best.bin"))?;
             }
             last_val = Some(stats);
         }
@@ -388,7 +390,7 @@ pub fn train_on(
             state.rng = RngState::of(&rng);
             state.elapsed_s = elapsed_before + started.elapsed().as_secs_f64();
             checkpoint::save(out_dir, &model, &optim, &state)?;
-            model.valid().save_weights(&weights_path).map_err(|e| e.to_string())?;
+            model.valid().save_weights(&weights_path)?;
             last_ckpt = Instant::now();
         }
     }
@@ -396,7 +398,7 @@ pub fn train_on(
     bar.finish();
     if !weights_path.exists() {
         // Resumed a finished run: still leave a weights file.
-        model.valid().save_weights(&weights_path).map_err(|e| e.to_string())?;
+        model.valid().save_weights(&weights_path)?;
     }
     Ok(TrainReport {
         steps: state.step,

@@ -78,7 +78,7 @@ fn loss_goes_down_when_overfitting_one_clip() {
     let (t0, steps) = (Instant::now(), 150);
     let mut losses = Vec::new();
     for step in 0..steps {
-        let (m, v) = train_step(model, &mut optim, x.clone(), &mut rng, &cfg.loss, cfg.lr_at(step)).unwrap();
+        let (m, v) = train_step(model, &mut optim, x.clone(), &mut rng, &cfg.loss, (cfg.lr_at(step), step)).unwrap();
         model = m;
         losses.push(v.recon);
     }
@@ -103,7 +103,7 @@ fn checkpoint_resume_continues_exactly() {
             for step in steps {
                 let x = sampler.batch(rng, cfg.batch_size, &norm);
                 let x = Tensor::from_data(TensorData::new(x, [cfg.batch_size, cfg.window, 263]), &dev);
-                model = train_step(model, optim, x, rng, &cfg.loss, cfg.lr_at(step)).unwrap().0;
+                model = train_step(model, optim, x, rng, &cfg.loss, (cfg.lr_at(step), step)).unwrap().0;
             }
             model
         };
@@ -187,7 +187,7 @@ fn train_writes_checkpoints_logs_weights_and_resumes() {
     // A mismatched architecture refuses to resume.
     let mut other = cfg6.clone();
     other.vae = VaeConfig { latent_dim: 16, ..cfg6.vae.clone() };
-    assert!(train_on(&dev, &other, &train, &val, &norm, &dir, true).unwrap_err().contains("differs"));
+    assert!(train_on(&dev, &other, &train, &val, &norm, &dir, true).unwrap_err().to_string().contains("differs"));
     // Fine-tuning starts from the given weights: at lr 0 they come out unchanged
     // (a random start would not).
     let ft = dir.join("ft");
@@ -197,9 +197,15 @@ fn train_writes_checkpoints_logs_weights_and_resumes() {
     assert_eq!((report.steps, report.resumed_from), (2, None));
     assert_eq!(std::fs::read(ft.join("vae.bin")).unwrap(), std::fs::read(&init).unwrap());
     let bad = TrainConfig { vae: VaeConfig { latent_dim: 16, ..cfg.vae.clone() }, ..cfg_ft.clone() };
-    assert!(train_on(&dev, &bad, &train, &val, &norm, &dir.join("ft2"), false).unwrap_err().contains("differs"));
+    assert!(train_on(&dev, &bad, &train, &val, &norm, &dir.join("ft2"), false)
+        .unwrap_err()
+        .to_string()
+        .contains("differs"));
     let missing = TrainConfig { init: Some(dir.join("nope.bin")), ..cfg_ft };
-    assert!(train_on(&dev, &missing, &train, &val, &norm, &dir.join("ft3"), false).unwrap_err().contains("nope.bin"));
+    assert!(train_on(&dev, &missing, &train, &val, &norm, &dir.join("ft3"), false)
+        .unwrap_err()
+        .to_string()
+        .contains("nope.bin"));
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -228,7 +234,7 @@ fn bench_train_step() {
     let x = batch_of(&clip, &norm, cfg.batch_size, cfg.window, &dev);
     for i in 0..6 {
         let t = Instant::now();
-        model = train_step(model, &mut optim, x.clone(), &mut rng, &cfg.loss, 1e-4).unwrap().0;
+        model = train_step(model, &mut optim, x.clone(), &mut rng, &cfg.loss, (1e-4, 0)).unwrap().0;
         println!("step {i}: {:.3} s", t.elapsed().as_secs_f64());
     }
 }

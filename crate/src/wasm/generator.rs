@@ -12,7 +12,7 @@
 use super::download;
 use super::engine::{self, Ticker};
 use super::motion_js::motion_to_js;
-use super::{abort_error, global_get, js_error, yield_now};
+use super::{abort_error, global_get, js_error, yield_now, Words};
 use crate::pipeline::{Edit, EditRequest, GenerateRequest, Motion, Salad, SaladError};
 use burn::tensor::Device;
 use js_sys::{Array, Function, Object, Reflect, Uint8Array};
@@ -139,23 +139,36 @@ fn cpu_device(kind: &str) -> Result<Device, JsValue> {
     }
 }
 
+/// Why WebGPU cannot be used.
+#[derive(Debug, thiserror::Error)]
+enum NoWebGpu {
+    #[error("this browser has no WebGPU (navigator.gpu is missing)")]
+    Missing,
+    #[error("navigator.gpu.requestAdapter is missing")]
+    NoRequestAdapter,
+    #[error("requestAdapter failed: {0}")]
+    RequestFailed(String),
+    #[error("navigator.gpu gave no adapter (WebGPU is disabled or this GPU is not supported)")]
+    NoAdapter,
+    #[error("WebGPU did not start: {0}")]
+    Init(String),
+}
+
 /// WebGPU through burn's wgpu backend, or why not.
-async fn webgpu() -> Result<Device, String> {
+async fn webgpu() -> Result<Device, NoWebGpu> {
     let navigator = global_get("navigator");
     let gpu = prop(&navigator, "gpu");
     if gpu.is_undefined() || gpu.is_null() {
-        return Err("this browser has no WebGPU (navigator.gpu is missing)".into());
+        return Err(NoWebGpu::Missing);
     }
-    let request = prop(&gpu, "requestAdapter")
-        .dyn_into::<Function>()
-        .map_err(|_| "navigator.gpu.requestAdapter is missing".to_string())?;
-    let promise = request.call0(&gpu).map_err(|e| format!("requestAdapter failed: {e:?}"))?;
+    let request = prop(&gpu, "requestAdapter").dyn_into::<Function>().map_err(|_| NoWebGpu::NoRequestAdapter)?;
+    let promise = request.call0(&gpu).map_err(|e| NoWebGpu::RequestFailed(format!("{e:?}")))?;
     let adapter =
-        JsFuture::from(js_sys::Promise::from(promise)).await.map_err(|e| format!("requestAdapter failed: {e:?}"))?;
+        JsFuture::from(js_sys::Promise::from(promise)).await.map_err(|e| NoWebGpu::RequestFailed(format!("{e:?}")))?;
     if adapter.is_null() || adapter.is_undefined() {
-        return Err("navigator.gpu gave no adapter (WebGPU is disabled or this GPU is not supported)".into());
+        return Err(NoWebGpu::NoAdapter);
     }
-    Device::wgpu_options().init_async().await.map_err(|e| format!("WebGPU did not start: {e:?}"))
+    Device::wgpu_options().init_async().await.map_err(|e| NoWebGpu::Init(format!("{e:?}")))
 }
 
 /// The device for `backend` ("auto", "webgpu" or "cpu"), its name and why.
@@ -496,7 +509,7 @@ impl Generator {
     }
 
     /// The words of a prompt as the model sees them (for re-weighting).
-    pub fn words(&self, prompt: String) -> Result<Vec<String>, JsValue> {
+    pub fn words(&self, prompt: String) -> Result<Words, JsValue> {
         Ok(self.inner.salad.text.tokenizer().encode(&prompt).map_err(|e| salad_error(e.into()))?.words)
     }
 

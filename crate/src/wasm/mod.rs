@@ -14,6 +14,9 @@ pub mod motion_js;
 
 use wasm_bindgen::prelude::*;
 
+/// A list of strings as JavaScript gets it (`string[]`).
+pub type Words = Vec<String>;
+
 #[wasm_bindgen(start)]
 pub fn start() {
     console_error_panic_hook::set_once();

@@ -5,7 +5,7 @@
 //!   attention: { words: string[], parts: string[], frames, data: Float32Array(parts·frames·words) } }
 //! ```
 
-use super::js_error;
+use super::{js_error, Words};
 use crate::pipeline::{AttentionMap, Motion};
 use js_sys::{Array, Float32Array, Object, Reflect, Uint8Array};
 use wasm_bindgen::prelude::*;
@@ -67,7 +67,7 @@ fn floats(o: &JsValue, k: &str) -> Result<Vec<f32>, JsValue> {
     Err(js_error(format!("the motion's \"{k}\" is not a Float32Array")))
 }
 
-fn string_list(o: &JsValue, k: &str) -> Result<Vec<String>, JsValue> {
+fn string_list(o: &JsValue, k: &str) -> Result<Words, JsValue> {
     let v = field(o, k)?;
     let a = v.dyn_ref::<Array>().ok_or_else(|| js_error(format!("\"{k}\" is not an array of strings")))?;
     a.iter().map(|x| x.as_string().ok_or_else(|| js_error(format!("\"{k}\" holds a non-string")))).collect()

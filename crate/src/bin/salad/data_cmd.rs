@@ -1,6 +1,7 @@
 //! Dataset commands: build, render strips, export BVH.
 
 use super::choices::ViewArg;
+use crate::error::{at, io, CliError};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use salad::data::captions::CaptionParts;
@@ -30,7 +31,7 @@ pub struct BuildArgs {
     pub captions: Option<PathBuf>,
 }
 
-pub fn build(a: BuildArgs) -> Result<(), String> {
+pub fn build(a: BuildArgs) -> Result<(), CliError> {
     let mut clips = sources::all_clips(&a.shared)?;
     if let Some(f) = &a.only {
         clips.retain(|c| c.take.contains(f.as_str()));
@@ -44,10 +45,7 @@ pub fn build(a: BuildArgs) -> Result<(), String> {
     let bar = ProgressBar::new(clips.len() as u64);
     bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} [{elapsed}<{eta}]").unwrap());
     let custom = match &a.captions {
-        Some(p) => Some(
-            CaptionParts::from_toml(&std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?)
-                .map_err(|e| format!("{}: {e}", p.display()))?,
-        ),
+        Some(p) => Some(CaptionParts::from_toml(&std::fs::read_to_string(p).map_err(io(p))?).map_err(at(p))?),
         None => None,
     };
     let parts = custom.as_ref().unwrap_or_else(|| CaptionParts::builtin());
@@ -81,13 +79,13 @@ pub struct StripArgs {
     pub out: PathBuf,
 }
 
-fn load_joints(dataset: &std::path::Path, name: &str) -> Result<Vec<Vec<[f64; 3]>>, String> {
+fn load_joints(dataset: &std::path::Path, name: &str) -> Result<Vec<Vec<[f64; 3]>>, CliError> {
     let a = npy::read(&dataset.join("new_joint_vecs").join(format!("{name}.npy")))?;
     let dim = *a.shape.last().unwrap_or(&0);
     Ok(recover_from_ric(&Features { dim, data: a.data }, HUMANML3D.num_joints()))
 }
 
-pub fn strip(a: StripArgs) -> Result<(), String> {
+pub fn strip(a: StripArgs) -> Result<(), CliError> {
     let view = match a.view {
         ViewArg::Side => View::Side,
         ViewArg::Front => View::Front,
@@ -123,10 +121,10 @@ pub struct ExportArgs {
     pub out: PathBuf,
 }
 
-pub fn export_bvh(a: ExportArgs) -> Result<(), String> {
+pub fn export_bvh(a: ExportArgs) -> Result<(), CliError> {
     let joints = load_joints(&a.dataset, &a.clip)?;
-    let text = salad::bvh::write_bvh(&HUMANML3D, &joints, 20.0).map_err(|e| e.to_string())?;
-    std::fs::write(&a.out, text).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    let text = salad::bvh::write_bvh(&HUMANML3D, &joints, 20.0)?;
+    std::fs::write(&a.out, text).map_err(io(&a.out))?;
     println!("wrote {} ({} frames)", a.out.display(), joints.len());
     Ok(())
 }

@@ -2,6 +2,7 @@
 //! penetration, jitter of real and generated motion).
 
 use super::choices::Split;
+use crate::error::{io, CliError};
 use clap::Args;
 use salad::data::loader::load_split;
 use salad::evaluation::metrics::fid;
@@ -40,7 +41,7 @@ fn row(name: &str, s: &PhysicsStats) -> String {
     )
 }
 
-pub fn physics_cmd(a: PhysicsArgs) -> Result<(), String> {
+pub fn physics_cmd(a: PhysicsArgs) -> Result<(), CliError> {
     let set = load_split(&a.dataset, a.split.as_str(), 1)?;
     let clips: Vec<_> = set.clips.iter().take(a.max_clips).collect();
     let fps = 20.0;
@@ -57,7 +58,7 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), String> {
     ];
     let mut json = serde_json::json!({ "split": a.split.as_str(), "clips": clips.len(), "real": real, "real_foot_lock": real_locked });
     if let Some(dir) = &a.model {
-        let mut s = Salad::load_dir(dir, &burn::tensor::Device::flex()).map_err(|e| e.to_string())?;
+        let mut s = Salad::load_dir(dir, &burn::tensor::Device::flex())?;
         // Both rows from the same generations: raw, and with the foot lock applied here.
         s.foot_lock = false;
         let bar = indicatif::ProgressBar::new(clips.len() as u64);
@@ -113,7 +114,7 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), String> {
     }
     println!("{}", table.join("\n"));
     if let Some(p) = &a.out {
-        std::fs::write(p, serde_json::to_vec_pretty(&json).unwrap()).map_err(|e| format!("{}: {e}", p.display()))?;
+        std::fs::write(p, serde_json::to_vec_pretty(&json).unwrap()).map_err(io(p))?;
     }
     Ok(())
 }
@@ -139,9 +140,9 @@ pub struct EvalVaeArgs {
 /// MPJPE (root-aligned, mm), FID between the real and the reconstructed
 /// motions' evaluator codes (beside the real train-vs-split floor), and the
 /// foot skating of both.
-pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
+pub fn eval_vae(a: EvalVaeArgs) -> Result<(), CliError> {
     let device = burn::tensor::Device::flex();
-    let vae = salad::vae::Vae::load_weights(&a.vae, &device).map_err(|e| e.to_string())?;
+    let vae = salad::vae::Vae::load_weights(&a.vae, &device)?;
     let evaluator = match a.evaluator.as_os_str() == "none" {
         true => None,
         false => {
@@ -154,10 +155,8 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
     let data = load_split(&a.dataset, a.split.as_str(), 4)?;
     let clips: Vec<&salad::motion::Features> = data.clips.iter().map(|c| &c.features).collect();
     // Each clip is reconstructed once; MPJPE weights every pose equally (as `vae::validate`).
-    let recon: Vec<salad::motion::Features> = clips
-        .iter()
-        .map(|c| salad::vae::reconstruct(&vae, c, &data.normalizer).map_err(|e| e.to_string()))
-        .collect::<Result<_, _>>()?;
+    let recon: Vec<salad::motion::Features> =
+        clips.iter().map(|c| salad::vae::reconstruct(&vae, c, &data.normalizer)).collect::<Result<_, _>>()?;
     let (mut err, mut poses, mut local) = (0.0, 0, 0.0);
     // Per source (bn1, bn2, cmu; a mirror "M…" counts with its original) and per clip: where the error is.
     let (mut by_source, mut per_clip) = (std::collections::BTreeMap::<String, (f64, usize)>::new(), Vec::new());
@@ -270,7 +269,7 @@ pub fn eval_vae(a: EvalVaeArgs) -> Result<(), String> {
         json["evaluator"] = serde_json::json!(a.evaluator.display().to_string());
     }
     if let Some(p) = &a.out {
-        std::fs::write(p, serde_json::to_vec_pretty(&json).unwrap()).map_err(|e| format!("{}: {e}", p.display()))?;
+        std::fs::write(p, serde_json::to_vec_pretty(&json).unwrap()).map_err(io(p))?;
     }
     Ok(())
 }

@@ -2,6 +2,7 @@
 //! the paper's metrics on the held-out split, for real and generated motion.
 
 use super::choices::Split as SplitArg;
+use crate::error::{io, CliError};
 use burn::tensor::Device;
 use clap::Args;
 use rand::rngs::ChaCha8Rng;
@@ -44,7 +45,7 @@ struct Sentences {
     row: HashMap<String, usize>,
 }
 
-fn sentences(encoder: &TextEncoder, clips: &[&Clip]) -> Result<Sentences, String> {
+fn sentences(encoder: &TextEncoder, clips: &[&Clip]) -> Result<Sentences, CliError> {
     let set: BTreeSet<&str> = clips.iter().flat_map(|c| c.captions.iter().map(|l| l.caption.as_str())).collect();
     let caps: Vec<String> = set.into_iter().map(str::to_string).collect();
     let bar = indicatif::ProgressBar::new(caps.len() as u64);
@@ -66,7 +67,7 @@ fn eval_clips(set: &Dataset, s: &Sentences, labels: &HashMap<String, String>, cl
         .collect()
 }
 
-pub fn train_evaluator(a: TrainEvalArgs) -> Result<(), String> {
+pub fn train_evaluator(a: TrainEvalArgs) -> Result<(), CliError> {
     let (train_set, val_set) = (load_split(&a.dataset, "train", 40)?, load_split(&a.dataset, "val", 40)?);
     let labels = load_labels(&a.dataset)?;
     // Bandai Namco's content labels; CMU takes carry free descriptions, not classes.
@@ -80,7 +81,7 @@ pub fn train_evaluator(a: TrainEvalArgs) -> Result<(), String> {
         .into_iter()
         .collect();
     let device = Device::flex();
-    let encoder = TextEncoder::from_dir(&a.text_encoder, &device).map_err(|e| e.to_string())?;
+    let encoder = TextEncoder::from_dir(&a.text_encoder, &device)?;
     println!("embedding the captions of {} train and {} val clips", train_set.clips.len(), val_set.clips.len());
     let s = sentences(&encoder, &train_set.clips.iter().chain(&val_set.clips).collect::<Vec<_>>())?;
     let (train_clips, val_clips) =
@@ -94,9 +95,9 @@ pub fn train_evaluator(a: TrainEvalArgs) -> Result<(), String> {
             ..EvaluatorConfig::new(classes.clone())
         })
     };
-    std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
-    std::fs::write(a.out.join("train_config.json"), serde_json::to_vec_pretty(&cfg).unwrap())
-        .map_err(|e| e.to_string())?;
+    std::fs::create_dir_all(&a.out).map_err(io(&a.out))?;
+    let cfg_path = a.out.join("train_config.json");
+    std::fs::write(&cfg_path, serde_json::to_vec_pretty(&cfg).unwrap()).map_err(io(&cfg_path))?;
     println!("training the evaluator ({} labels: {}) for {} steps", classes.len(), classes.join(", "), a.steps);
     let bar = indicatif::ProgressBar::new(a.steps as u64);
     bar.set_style(
@@ -195,7 +196,7 @@ fn row(
     seed: u64,
     dim: usize,
     device: &Device,
-) -> Result<Row, String> {
+) -> Result<Row, CliError> {
     let refs: Vec<&[f32]> = motions.iter().map(Vec::as_slice).collect();
     let codes = embed_motions(e, &refs, dim, device);
     let logits = classify_motions(e, &refs, dim, device);
@@ -229,13 +230,13 @@ fn generate(
     rs: &[GenerateRequest],
     batch: usize,
     bar: &indicatif::ProgressBar,
-) -> Result<Vec<Features>, String> {
+) -> Result<Vec<Features>, CliError> {
     let mut order: Vec<usize> = (0..rs.len()).collect();
     order.sort_by_key(|&i| rs[i].frames);
     let mut out = vec![Features { dim: s.normalizer.dim(), data: Vec::new() }; rs.len()];
     for chunk in order.chunks(batch.max(1)) {
         let reqs: Vec<GenerateRequest> = chunk.iter().map(|&i| rs[i].clone()).collect();
-        let ms = s.generate_batch(&reqs, &mut |_: usize, _: usize| true).map_err(|e| e.to_string())?;
+        let ms = s.generate_batch(&reqs, &mut |_: usize, _: usize| true)?;
         for (&i, m) in chunk.iter().zip(ms) {
             out[i].data = m.features;
             bar.inc(1);
@@ -280,7 +281,7 @@ fn fmt(name: &str, rows: &[&Row]) -> String {
     )
 }
 
-pub fn evaluate(a: EvaluateArgs) -> Result<(), String> {
+pub fn evaluate(a: EvaluateArgs) -> Result<(), CliError> {
     if a.repeats == 0 {
         return Err("--repeats must be at least 1 (the real rows come with every run)".into());
     }
@@ -501,10 +502,11 @@ fn by_label(names: &[String], real: &Row, generated: &[Row], how: &str) -> Strin
     lines.join("\n") + "\n"
 }
 
-fn write_outputs(dir: &Path, table: &str, json: &serde_json::Value) -> Result<(), String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    std::fs::write(dir.join("metrics.md"), table).map_err(|e| e.to_string())?;
-    std::fs::write(dir.join("metrics.json"), serde_json::to_vec_pretty(json).unwrap()).map_err(|e| e.to_string())?;
+fn write_outputs(dir: &Path, table: &str, json: &serde_json::Value) -> Result<(), CliError> {
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    std::fs::write(dir.join("metrics.md"), table).map_err(io(&dir.join("metrics.md")))?;
+    let json_path = dir.join("metrics.json");
+    std::fs::write(&json_path, serde_json::to_vec_pretty(json).unwrap()).map_err(io(&json_path))?;
     println!("wrote {} and metrics.json", dir.join("metrics.md").display());
     Ok(())
 }

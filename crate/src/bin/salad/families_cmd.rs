@@ -2,6 +2,7 @@
 //! action family and on motions generated for its prompts.
 
 use super::choices::Split;
+use crate::error::{io, CliError};
 use clap::Args;
 use salad::data::loader::{label_of, load_labels, load_split};
 use salad::evaluation::families::{measures, parse_families, Family, Measures, BUILTIN_FAMILIES};
@@ -55,12 +56,12 @@ fn pct(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
-pub fn families(a: FamiliesArgs) -> Result<(), String> {
+pub fn families(a: FamiliesArgs) -> Result<(), CliError> {
     let text = match &a.families {
-        Some(p) => std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?,
+        Some(p) => std::fs::read_to_string(p).map_err(io(p))?,
         None => BUILTIN_FAMILIES.to_string(),
     };
-    let fams: Vec<Family> = parse_families(&text).map_err(|e| e.to_string())?;
+    let fams: Vec<Family> = parse_families(&text)?;
     let set = load_split(&a.dataset, a.split.as_str(), 1)?;
     let labels = load_labels(&a.dataset)?;
     let real: Vec<(String, String, Measures)> = set
@@ -75,7 +76,7 @@ pub fn families(a: FamiliesArgs) -> Result<(), String> {
         })
         .collect();
     let mut model = match &a.model {
-        Some(dir) => Some(Salad::load_dir(dir, &burn::tensor::Device::flex()).map_err(|e| e.to_string())?),
+        Some(dir) => Some(Salad::load_dir(dir, &burn::tensor::Device::flex())?),
         None => None,
     };
     // Reconstructions of the real clips, in the same order as `real`.
@@ -87,7 +88,7 @@ pub fn families(a: FamiliesArgs) -> Result<(), String> {
                     let r = reconstruct(&s.vae, &c.features, &s.normalizer).map_err(|e| format!("{}: {e}", c.name))?;
                     Ok(measures(&recover_from_ric(&r, 22), 20.0))
                 })
-                .collect::<Result<_, String>>()?,
+                .collect::<Result<_, CliError>>()?,
         ),
         _ => None,
     };
@@ -202,7 +203,7 @@ pub fn families(a: FamiliesArgs) -> Result<(), String> {
     ));
     println!("{}", table.join("\n"));
     if let Some(p) = &a.out {
-        std::fs::write(p, serde_json::to_vec_pretty(&json).unwrap()).map_err(|e| format!("{}: {e}", p.display()))?;
+        std::fs::write(p, serde_json::to_vec_pretty(&json).unwrap()).map_err(io(p))?;
     }
     Ok(())
 }

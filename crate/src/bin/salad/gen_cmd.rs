@@ -1,6 +1,7 @@
 //! Model commands: make a bundle with random weights, generate, edit.
 
 use super::choices::{Backend, EditKind, MirrorPart, Preset};
+use crate::error::{at, io, CliError};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use salad::data::npy;
@@ -29,14 +30,14 @@ pub struct InitArgs {
     pub text_encoder: PathBuf,
 }
 
-fn read(p: &Path) -> Result<Vec<u8>, String> {
-    std::fs::read(p).map_err(|e| format!("{}: {e}", p.display()))
+fn read(p: &Path) -> Result<Vec<u8>, CliError> {
+    std::fs::read(p).map_err(io(p))
 }
 
 /// The text encoder's served files (half precision), converted once into `cache`.
-pub fn text_files(src: &Path, cache: &Path) -> Result<BTreeMap<String, Vec<u8>>, String> {
+pub fn text_files(src: &Path, cache: &Path) -> Result<BTreeMap<String, Vec<u8>>, CliError> {
     if !cache.join(MANIFEST_FILE).exists() {
-        convert_weights(src, cache).map_err(|e| e.to_string())?;
+        convert_weights(src, cache)?;
     }
     let mut files = BTreeMap::new();
     for n in [MANIFEST_FILE, WEIGHTS_F16_FILE, TOKENIZER_FILE] {
@@ -45,15 +46,15 @@ pub fn text_files(src: &Path, cache: &Path) -> Result<BTreeMap<String, Vec<u8>>,
     Ok(files)
 }
 
-pub fn init(a: InitArgs) -> Result<(), String> {
+pub fn init(a: InitArgs) -> Result<(), CliError> {
     let dev = burn::tensor::Device::flex();
-    let dcfg = DenoiserConfig::preset(a.preset.as_str()).map_err(|e| e.to_string())?;
+    let dcfg = DenoiserConfig::preset(a.preset.as_str())?;
     let vcfg = if a.preset == Preset::Paper { VaeConfig::paper() } else { VaeConfig::web() };
-    let vae = Vae::new(&vcfg, &dev).map_err(|e| e.to_string())?;
-    let den = dcfg.init(&dev).map_err(|e| e.to_string())?;
+    let vae = Vae::new(&vcfg, &dev)?;
+    let den = dcfg.init(&dev)?;
     let mut files = text_files(&a.text_encoder, &a.text_encoder.join("served"))?;
-    files.insert("vae.bin".into(), vae.to_bytes().map_err(|e| e.to_string())?);
-    files.insert("denoiser.bin".into(), den.to_bytes(&dcfg).map_err(|e| e.to_string())?);
+    files.insert("vae.bin".into(), vae.to_bytes()?);
+    files.insert("denoiser.bin".into(), den.to_bytes(&dcfg)?);
     files.insert("Mean.npy".into(), read(&a.dataset.join("Mean.npy"))?);
     files.insert("Std.npy".into(), read(&a.dataset.join("Std.npy"))?);
     write_bundle(
@@ -90,15 +91,14 @@ pub struct BundleArgs {
 }
 
 /// A bundle from trained weights: the page's and the CLI's model folder.
-pub fn bundle(a: BundleArgs) -> Result<(), String> {
+pub fn bundle(a: BundleArgs) -> Result<(), CliError> {
     let dev = burn::tensor::Device::flex();
     let dtype = if a.full_precision { burn::tensor::DType::F32 } else { burn::tensor::DType::F16 };
-    let vae = Vae::load_weights(&a.vae, &dev).map_err(|e| e.to_string())?;
-    let (den, dcfg) = salad::denoiser::Denoiser::load_bytes(&read(&a.denoiser)?, &dev)
-        .map_err(|e| format!("{}: {e}", a.denoiser.display()))?;
+    let vae = Vae::load_weights(&a.vae, &dev)?;
+    let (den, dcfg) = salad::denoiser::Denoiser::load_bytes(&read(&a.denoiser)?, &dev).map_err(at(&a.denoiser))?;
     let mut files = text_files(&a.text_encoder, &a.text_encoder.join("served"))?;
-    files.insert("vae.bin".into(), vae.to_bytes_as(dtype).map_err(|e| e.to_string())?);
-    files.insert("denoiser.bin".into(), den.to_bytes_as(&dcfg, dtype).map_err(|e| e.to_string())?);
+    files.insert("vae.bin".into(), vae.to_bytes_as(dtype)?);
+    files.insert("denoiser.bin".into(), den.to_bytes_as(&dcfg, dtype)?);
     files.insert("Mean.npy".into(), read(&a.dataset.join("Mean.npy"))?);
     files.insert("Std.npy".into(), read(&a.dataset.join("Std.npy"))?);
     let total: usize = files.values().map(Vec::len).sum();
@@ -145,11 +145,11 @@ pub struct GenArgs {
 }
 
 impl GenArgs {
-    fn request(&self) -> Result<GenerateRequest, String> {
+    fn request(&self) -> Result<GenerateRequest, CliError> {
         let frames = match (self.frames, self.seconds) {
             (Some(f), _) => f,
             (None, Some(s)) if s.is_finite() && s > 0.0 => ((s * 20.0) as usize) / 4 * 4,
-            (None, Some(s)) => return Err(format!("seconds must be a positive number, got {s}")),
+            (None, Some(s)) => return Err(format!("seconds must be a positive number, got {s}").into()),
             (None, None) => 120,
         };
         let SamplingArgs { steps, guidance, seed } = self.sampling;
@@ -165,18 +165,11 @@ fn bar(steps: usize) -> ProgressBar {
 }
 
 /// Write a motion as JSON, BVH, glTF (.glb), .npy or a PNG strip, by the file's extension.
-pub fn write_motion(path: &Path, m: &Motion) -> Result<(), String> {
-    let io = |e: std::io::Error| format!("{}: {e}", path.display());
+pub fn write_motion(path: &Path, m: &Motion) -> Result<(), CliError> {
     match path.extension().and_then(|e| e.to_str()) {
-        Some("json") => std::fs::write(path, salad::pipeline::motion_json(m)).map_err(io),
-        Some("bvh") => {
-            std::fs::write(path, salad::bvh::write_bvh(&HUMANML3D, &m.poses(), m.fps).map_err(|e| e.to_string())?)
-                .map_err(io)
-        }
-        Some("glb") => {
-            std::fs::write(path, salad::bvh::write_glb(&HUMANML3D, &m.poses(), m.fps).map_err(|e| e.to_string())?)
-                .map_err(io)
-        }
+        Some("json") => std::fs::write(path, salad::pipeline::motion_json(m)).map_err(io(path)),
+        Some("bvh") => std::fs::write(path, salad::bvh::write_bvh(&HUMANML3D, &m.poses(), m.fps)?).map_err(io(path)),
+        Some("glb") => std::fs::write(path, salad::bvh::write_glb(&HUMANML3D, &m.poses(), m.fps)?).map_err(io(path)),
         Some("npy") => Ok(npy::write(path, &[m.frames, 263], &m.features)?),
         Some("png") => {
             let poses = m.poses();
@@ -184,17 +177,18 @@ pub fn write_motion(path: &Path, m: &Motion) -> Result<(), String> {
                 title: path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
                 frames: &poses,
             };
-            save_strip(path, &[row], &HUMANML3D, &StripOptions::default())
+            Ok(save_strip(path, &[row], &HUMANML3D, &StripOptions::default())?)
         }
         _ => Err(format!(
             "{}: the output must end in .json, .bvh, .glb (glTF), .npy or .png (a stick-figure strip)",
             path.display()
-        )),
+        )
+        .into()),
     }
 }
 
-fn load(a: &GenArgs) -> Result<Salad, String> {
-    let mut s = Salad::load_dir(&a.model, &a.backend.device()).map_err(|e| e.to_string())?;
+fn load(a: &GenArgs) -> Result<Salad, CliError> {
+    let mut s = Salad::load_dir(&a.model, &a.backend.device())?;
     s.foot_lock = !a.no_foot_lock;
     Ok(s)
 }
@@ -210,8 +204,8 @@ pub struct GenerateArgs {
 }
 
 /// A timeline file: its segments, with the command line's sampling.
-fn timeline(path: &Path, sampling: &SamplingArgs) -> Result<salad::pipeline::TimelineRequest, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+fn timeline(path: &Path, sampling: &SamplingArgs) -> Result<salad::pipeline::TimelineRequest, CliError> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
     let segments: Vec<salad::pipeline::Segment> = serde_json::from_str(&text).map_err(|e| {
         format!("{}: {e} (expected [{{\"prompt\": \"...\", \"start\": 0, \"end\": 6}}, ...])", path.display())
     })?;
@@ -219,19 +213,17 @@ fn timeline(path: &Path, sampling: &SamplingArgs) -> Result<salad::pipeline::Tim
     Ok(salad::pipeline::TimelineRequest { segments, steps, guidance, seed })
 }
 
-pub fn generate(g: GenerateArgs) -> Result<(), String> {
+pub fn generate(g: GenerateArgs) -> Result<(), CliError> {
     let a = g.gen;
     if let Some(path) = &g.timeline {
         let r = timeline(path, &a.sampling)?;
         let salad = load(&a)?;
-        let windows = r.windows(&salad.limits).map_err(|e| e.to_string())?;
+        let windows = r.windows(&salad.limits)?;
         let b = bar(windows.len() * r.steps);
-        let m = salad
-            .generate_timeline(&r, &mut |i: usize, _: usize| {
-                b.set_position(i as u64);
-                true
-            })
-            .map_err(|e| e.to_string())?;
+        let m = salad.generate_timeline(&r, &mut |i: usize, _: usize| {
+            b.set_position(i as u64);
+            true
+        })?;
         b.finish_and_clear();
         write_motion(&a.out, &m)?;
         let joints = m.poses();
@@ -253,12 +245,10 @@ pub fn generate(g: GenerateArgs) -> Result<(), String> {
     let req = a.request()?;
     let salad = load(&a)?;
     let b = bar(req.steps);
-    let m = salad
-        .generate(&req, &mut |i: usize, _: usize| {
-            b.set_position(i as u64);
-            true
-        })
-        .map_err(|e| e.to_string())?;
+    let m = salad.generate(&req, &mut |i: usize, _: usize| {
+        b.set_position(i as u64);
+        true
+    })?;
     b.finish_and_clear();
     write_motion(&a.out, &m)?;
     println!("wrote {} ({} frames, {:.1} s)", a.out.display(), m.frames, m.frames as f64 / m.fps);
@@ -309,7 +299,7 @@ pub struct EditArgs {
 }
 
 /// The geometric mirror of a source generated from --prompt (or read with --source).
-fn reflect(a: &EditArgs, salad: &Salad) -> Result<(), String> {
+fn reflect(a: &EditArgs, salad: &Salad) -> Result<(), CliError> {
     let e = |e: salad::pipeline::SaladError| e.to_string();
     let source = match &a.source_file {
         Some(path) => {
@@ -332,7 +322,7 @@ fn reflect(a: &EditArgs, salad: &Salad) -> Result<(), String> {
 
 /// Inpainting: the source from a file or generated from --prompt, regenerated
 /// under --target (or --prompt) outside the kept frames and parts.
-fn inpaint(a: &EditArgs, salad: &Salad) -> Result<(), String> {
+fn inpaint(a: &EditArgs, salad: &Salad) -> Result<(), CliError> {
     use salad::evaluation::edits::{jerk_near, kept_frames_mm, kept_parts_mm};
     use salad::pipeline::inpaint::{parse_frame_ranges, parse_part, InpaintRequest, Keep};
     let e = |e: salad::pipeline::SaladError| e.to_string();
@@ -350,7 +340,8 @@ fn inpaint(a: &EditArgs, salad: &Salad) -> Result<(), String> {
                     limits.max_frames,
                     limits.min_frames as f64 / 20.0,
                     limits.max_frames as f64 / 20.0
-                ));
+                )
+                .into());
             }
             req.frames = frames;
             let z = salad.encode(&f).map_err(e)?;
@@ -410,7 +401,7 @@ fn inpaint(a: &EditArgs, salad: &Salad) -> Result<(), String> {
     Ok(())
 }
 
-pub fn edit(a: EditArgs) -> Result<(), String> {
+pub fn edit(a: EditArgs) -> Result<(), CliError> {
     let kind = a.kind.to_possible_value().map(|v| v.get_name().to_string()).unwrap_or_default();
     let need = |o: &Option<String>, what: &str| o.clone().ok_or(format!("--kind {kind} needs --{what}"));
     let edit = match a.kind {
@@ -424,12 +415,10 @@ pub fn edit(a: EditArgs) -> Result<(), String> {
     let req = EditRequest { source: a.source.request()?, edit, self_attn_fraction: a.self_attn_fraction };
     let salad = load(&a.source)?;
     let b = bar(req.source.steps);
-    let (src, edited) = salad
-        .edit(&req, &mut |i: usize, _: usize| {
-            b.set_position(i as u64);
-            true
-        })
-        .map_err(|e| e.to_string())?;
+    let (src, edited) = salad.edit(&req, &mut |i: usize, _: usize| {
+        b.set_position(i as u64);
+        true
+    })?;
     b.finish_and_clear();
     write_motion(&a.source.out, &edited)?;
     if let Some(p) = &a.source_out {

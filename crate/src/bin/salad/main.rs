@@ -19,6 +19,8 @@ mod choices;
 #[cfg(not(target_arch = "wasm32"))]
 mod data_cmd;
 #[cfg(not(target_arch = "wasm32"))]
+mod error;
+#[cfg(not(target_arch = "wasm32"))]
 mod eval_cmd;
 #[cfg(not(target_arch = "wasm32"))]
 mod evaluate_cmd;

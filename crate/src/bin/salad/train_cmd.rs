@@ -1,8 +1,10 @@
 //! Training commands.
 
 use super::choices::{Backend, Preset, VaePreset};
+use crate::error::{io, CliError};
 use clap::Args;
 use salad::data::loader::load_split;
+use salad::training::TrainError;
 use salad::vae::{TrainConfig, VaeConfig};
 use std::path::{Path, PathBuf};
 
@@ -61,13 +63,13 @@ pub struct VaeArgs {
     pub balance_label: f64,
 }
 
-pub fn vae(a: VaeArgs) -> Result<(), String> {
+pub fn vae(a: VaeArgs) -> Result<(), CliError> {
     let vae = match a.preset {
         VaePreset::Web => VaeConfig::web(),
         VaePreset::Paper => VaeConfig::paper(),
     };
     if let Some(m) = a.milestones.iter().find(|m| !(0.0..=1.0).contains(*m)) {
-        return Err(format!("milestone {m} is not a fraction of the steps in [0, 1]"));
+        return Err(format!("milestone {m} is not a fraction of the steps in [0, 1]").into());
     }
     let train = load_split(&a.dataset, "train", 1)?;
     let val = load_split(&a.dataset, "val", 1)?;
@@ -180,7 +182,14 @@ impl salad::denoiser::train::TrainObserver for Samples<'_> {
         self.bar.set_message(format!("loss {loss:.4}"));
     }
 
-    fn checkpoint(&mut self, step: usize, model: &salad::denoiser::Denoiser) -> Result<(), String> {
+    fn checkpoint(&mut self, step: usize, model: &salad::denoiser::Denoiser) -> Result<(), TrainError> {
+        self.samples(step, model).map_err(|e| TrainError::Observer(Box::new(e)))
+    }
+}
+
+impl Samples<'_> {
+    /// Sample motions of the model at `step`, as BVH files and one strip.
+    fn samples(&mut self, step: usize, model: &salad::denoiser::Denoiser) -> Result<(), CliError> {
         if self.every == 0 || self.last.is_some_and(|l| step < l + self.every) {
             return Ok(());
         }
@@ -195,7 +204,7 @@ impl salad::denoiser::train::TrainObserver for Samples<'_> {
             foot_lock: true,
         };
         let dir = self.dir.join(format!("step{step:06}"));
-        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
         let mut motions = Vec::new();
         for (i, p) in SAMPLE_PROMPTS.iter().enumerate() {
             let r = salad::pipeline::GenerateRequest {
@@ -205,7 +214,7 @@ impl salad::denoiser::train::TrainObserver for Samples<'_> {
                 guidance: salad::pipeline::DEFAULT_GUIDANCE,
                 seed: i as u64,
             };
-            let m = s.generate(&r, &mut |_: usize, _: usize| true).map_err(|e| e.to_string())?;
+            let m = s.generate(&r, &mut |_: usize, _: usize| true)?;
             super::gen_cmd::write_motion(&dir.join(format!("{i}.bvh")), &m)?;
             motions.push((p.to_string(), m.poses()));
         }
@@ -217,16 +226,16 @@ impl salad::denoiser::train::TrainObserver for Samples<'_> {
     }
 }
 
-pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
+pub fn denoiser(a: DenoiserArgs) -> Result<(), CliError> {
     use salad::denoiser::train::{train, DenoiserTrainConfig};
     use salad::denoiser::{data::encode_clips, DenoiserConfig};
     use salad::text::cache::{CacheDType, FeatureCache};
     use salad::text::weights::{MANIFEST_FILE, TOKENIZER_FILE, WEIGHTS_F16_FILE};
-    let dcfg = DenoiserConfig::preset(a.preset.as_str()).map_err(|e| e.to_string())?;
+    let dcfg = DenoiserConfig::preset(a.preset.as_str())?;
     let device = a.backend.device();
     let train_set = load_split(&a.dataset, "train", 1)?;
     let val_set = load_split(&a.dataset, "val", 1)?;
-    let vae = salad::vae::Vae::load_weights(&a.vae, &device).map_err(|e| e.to_string())?;
+    let vae = salad::vae::Vae::load_weights(&a.vae, &device)?;
     // The page's half-precision text encoder, so training sees the features inference sees.
     let text_files = super::gen_cmd::text_files(&a.text_encoder, &a.text_encoder.join("served"))?;
     let encoder = salad::text::TextEncoder::from_served_bytes(
@@ -234,9 +243,8 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
         &text_files[WEIGHTS_F16_FILE],
         &text_files[TOKENIZER_FILE],
         &device,
-    )
-    .map_err(|e| e.to_string())?;
-    std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    )?;
+    std::fs::create_dir_all(&a.out).map_err(io(&a.out))?;
     let cache_path = a.out.join("text_cache.safetensors");
     let cache = match FeatureCache::load(&cache_path) {
         Ok(c) if c.check_encoder(&encoder).is_ok() => c,
@@ -246,8 +254,8 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
                 caps.extend(c.captions.iter().map(|l| l.caption.as_str()));
             }
             println!("encoding {} captions once", caps.len());
-            let c = FeatureCache::build(&encoder, &caps, CacheDType::F16, 64).map_err(|e| e.to_string())?;
-            c.save(&cache_path).map_err(|e| e.to_string())?;
+            let c = FeatureCache::build(&encoder, &caps, CacheDType::F16, 64)?;
+            c.save(&cache_path)?;
             c
         }
     };
@@ -291,8 +299,8 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
         balance,
         ..DenoiserTrainConfig::default()
     };
-    std::fs::write(a.out.join("train_config.json"), serde_json::to_vec_pretty(&cfg).unwrap())
-        .map_err(|e| e.to_string())?;
+    let cfg_path = a.out.join("train_config.json");
+    std::fs::write(&cfg_path, serde_json::to_vec_pretty(&cfg).unwrap()).map_err(io(&cfg_path))?;
     println!("training the denoiser on {} clips (val {}), {} steps", train_lat.len(), val_lat.len(), a.steps);
     let bar = indicatif::ProgressBar::new(a.steps as u64);
     bar.set_style(
@@ -307,8 +315,7 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), String> {
         every: a.sample_every,
         last: None,
     };
-    let last = train(&device.autodiff(), &cfg, &train_lat, &val_lat, &cache, &a.out, a.resume, &mut observer)
-        .map_err(|e| e.to_string())?;
+    let last = train(&device.autodiff(), &cfg, &train_lat, &val_lat, &cache, &a.out, a.resume, &mut observer)?;
     bar.finish();
     println!("final training loss {last:.4}");
     if let Some(dir) = &a.bundle {
@@ -331,12 +338,12 @@ fn balanced_weights(
     dataset: &Path,
     names: &[&str],
     balance: &salad::data::balance::Balance,
-) -> Result<Option<Vec<f64>>, String> {
+) -> Result<Option<Vec<f64>>, CliError> {
     if balance.is_uniform() {
         return Ok(None);
     }
     let labels = salad::data::loader::load_labels(dataset)?;
-    let weights = balance.weights(names, &labels).map_err(|e| e.to_string())?;
+    let weights = balance.weights(names, &labels)?;
     let total: f64 = weights.iter().sum();
     let mut shares: std::collections::BTreeMap<&str, f64> = Default::default();
     for (n, w) in names.iter().zip(&weights) {
