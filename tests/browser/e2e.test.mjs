@@ -290,3 +290,76 @@ test("a second visit works with the server stopped, and a new bundle replaces th
     rmSync(dir, { recursive: true, force: true });
   }
 });
+
+// Share links are outside input: random values for every parameter the page reads (a
+// seeded draw, so a failure reproduces) must end in a motion or a message, never an
+// uncaught error or a page stuck loading; where the model loaded, the page still
+// generates after the bad link.
+test("share links with bad parameters are explained, and the page stays usable", { timeout: 600_000 }, async () => {
+  const values = {
+    prompt: ["", "a person walks", "<img src=x onerror=alert(1)>", "é".repeat(400), "%", "a person\u0000jumps"],
+    seconds: ["", "0", "-1", "abc", "1e309", "NaN", "2", "9.8", "9.81"],
+    steps: ["", "0", "-3", "abc", "1e9", "2", "2.5"],
+    guidance: ["", "-1", "abc", "1e309", "NaN", "5"],
+    seed: ["", "-1", "abc", "1e30", "random", "7"],
+    footLock: ["0", "1", "x"],
+    edit: ["", "mirror", "word_swap", "reweight", "refine", "nonsense"],
+    target: ["", "a person runs", "x".repeat(2000)],
+    tau: ["", "-1", "2", "abc", "0.2"],
+    word: ["", "walks", "zzz"],
+    scale: ["", "abc", "-5", "1e309", "2"],
+    mode: ["", "all", "upper", "sideways"],
+    backend: ["", "auto", "cpu", "quantum"],
+    cpu: ["", "ndarray", "abacus"],
+    workers: ["", "1", "0", "-2", "abc"],
+  };
+  // mulberry32: a seeded draw whose low bits are as random as its high ones.
+  let s = 12345;
+  const rand = (n) => {
+    s = (s + 0x6d2b79f5) | 0;
+    let t = Math.imul(s ^ (s >>> 15), 1 | s);
+    t = (t + Math.imul(t ^ (t >>> 7), 61 | t)) ^ t;
+    return Math.floor((((t ^ (t >>> 14)) >>> 0) / 4294967296) * n);
+  };
+  const server = await serveWeb();
+  const browser = await launch(["--disable-gpu"]);
+  try {
+    for (let i = 0; i < 10; i++) {
+      const q = new URLSearchParams({ sw: "0" });
+      for (const [k, pool] of Object.entries(values)) if (rand(3) > 0) q.set(k, pool[rand(pool.length)]);
+      // Keep each case short: a valid small step count unless this case draws a bad one.
+      if (!q.has("steps") || q.get("steps") === "1e9") q.set("steps", "2");
+      console.log(`share link ${i}: ?${String(q).slice(0, 160)}`);
+      const page = await browser.newPage({ viewport: { width: 1280, height: 900 } });
+      const errors = [];
+      page.on("pageerror", (e) => errors.push(e.message));
+      await page.goto(server.url + "?" + q);
+      const loaded = await page.waitForFunction(() => {
+        const st = document.getElementById("status"), b = document.getElementById("backend").textContent;
+        if (/did not load/.test(b)) return "failed";
+        if (!/^backend:/.test(b) || /Denoising|Preparing|Reading|Downloading|Encoding|Editing/.test(st.textContent)) return false;
+        return st.className === "error" || /^(Generated|Edited|Ready)/.test(st.textContent) ? "ready" : false;
+      }, null, { timeout: 240_000 }).then((h) => h.jsonValue());
+      const status = await page.textContent("#status");
+      assert.deepEqual(errors, [], `no uncaught errors for ?${q}`);
+      assert.ok(status.trim().length > 0, `the page says something for ?${q}`);
+      if (loaded === "ready") {
+        await page.fill("#prompt", "a person walks forward");
+        await page.fill("#seconds", "2");
+        await page.fill("#steps", "2");
+        await page.fill("#guidance", "5");
+        await page.uncheck("#randomSeed");
+        await page.fill("#seed", "1");
+        await page.click("#generate");
+        await statusIs(page, /^Generated/, 120_000);
+        assert.match(await page.textContent("#status"), /^Generated/, `the page generates after ?${q}`);
+      } else {
+        assert.match(status, /\S/, `a reason is given when the model does not load for ?${q}`);
+      }
+      await page.close();
+    }
+  } finally {
+    await browser.close();
+    await server.close();
+  }
+});
