@@ -7,6 +7,7 @@ use super::{Conditioning, Denoiser, DenoiserConfig, NoControl};
 use crate::diffusion::NoiseSchedule;
 use crate::text::cache::FeatureCache;
 pub use crate::training::TrainError;
+use crate::training::{CheckpointClock, RunLog};
 use crate::vae::checkpoint::RngState;
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
@@ -16,7 +17,6 @@ use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
@@ -302,10 +302,9 @@ pub fn train(
         .rng
         .restore()
         .map_err(|e| TrainError::Checkpoint { path: out_dir.join("checkpoint"), message: e.to_string() })?;
-    let log_path = out_dir.join("log.jsonl");
-    let mut log = std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(io(&log_path))?;
+    let mut log = RunLog::open(out_dir, true)?;
     let (started, before) = (Instant::now(), state.elapsed_s);
-    let (mut last_ckpt, mut t_log, mut sum, mut n) = (Instant::now(), Instant::now(), 0f64, 0usize);
+    let (mut clock, mut sum, mut n) = (CheckpointClock::new(cfg.checkpoint_minutes), 0f64, 0usize);
     let mut last = f64::NAN;
     let hand = hand_written(cfg, device);
     while state.step < cfg.max_steps {
@@ -325,12 +324,12 @@ pub fn train(
         model = optim.step(lr, model, grads);
         state.step += 1;
         (sum, n) = (sum + v, n + 1);
+        log.step();
         observer.step(state.step, v);
         if state.step % cfg.log_every.max(1) == 0 {
             last = sum / n as f64;
-            let row = serde_json::json!({"kind": "train", "step": state.step, "lr": lr, "loss": last, "steps_per_s": n as f64 / t_log.elapsed().as_secs_f64()});
-            writeln!(log, "{row}").map_err(io(&log_path))?;
-            (sum, n, t_log) = (0.0, 0, Instant::now());
+            log.train(serde_json::json!({"step": state.step, "lr": lr, "loss": last}))?;
+            (sum, n) = (0.0, 0);
         }
         let done = state.step == cfg.max_steps;
         if (cfg.val_every > 0 && state.step % cfg.val_every == 0 || done) && !val.is_empty() {
@@ -345,16 +344,15 @@ pub fn train(
                 })
                 .collect::<Result<_, _>>()?;
             let vloss = vals.iter().sum::<f64>() / vals.len() as f64;
-            writeln!(log, "{}", serde_json::json!({"kind": "val", "step": state.step, "loss": vloss}))
-                .map_err(io(&log_path))?;
+            log.val(serde_json::json!({"step": state.step, "loss": vloss}))?;
             state.best_val = Some(state.best_val.map_or(vloss, |b: f64| b.min(vloss)));
         }
-        if done || last_ckpt.elapsed().as_secs_f64() > cfg.checkpoint_minutes * 60.0 {
+        if done || clock.due() {
             state.rng = RngState::of(&rng);
             state.elapsed_s = before + started.elapsed().as_secs_f64();
             save(out_dir, &model, &optim, &state)?;
             observer.checkpoint(state.step, &model.valid())?;
-            last_ckpt = Instant::now();
+            clock.restart();
         }
     }
     Ok(if n > 0 { sum / n as f64 } else { last })

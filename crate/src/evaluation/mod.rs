@@ -33,4 +33,7 @@ pub enum EvalError {
     TooFew(String),
     #[error("tensor data: {0}")]
     Tensor(String),
+    #[cfg(feature = "train")]
+    #[error(transparent)]
+    Train(#[from] crate::training::TrainError),
 }

@@ -7,6 +7,7 @@ use super::encoders::{motion_batch, Evaluator, EvaluatorConfig};
 use super::metrics::r_precision;
 use super::EvalError;
 use crate::text::TextEncoder;
+use crate::training::RunLog;
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::tensor::activation::log_softmax;
@@ -14,9 +15,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 /// One motion for the evaluator: z-normalised features, the rows of its
 /// captions in the sentence table, and its content label if it has one.
@@ -255,15 +254,14 @@ pub fn train(
     }
     let io = |path: PathBuf| move |source| EvalError::Io { path, source };
     std::fs::create_dir_all(out).map_err(io(out.into()))?;
-    let log_path = out.join("log.jsonl");
-    let mut log = std::fs::File::create(&log_path).map_err(io(log_path.clone()))?;
+    let mut log = RunLog::open(out, false)?;
     device.seed(cfg.seed);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut model = cfg.evaluator.init(device)?;
     let mut optim = AdamWConfig::new().with_weight_decay(cfg.weight_decay).init();
     let dim = cfg.evaluator.feature_dim;
     let mut best: Option<EvalValidation> = None;
-    let (mut sum, mut n, mut t0) = (0.0, 0usize, Instant::now());
+    let (mut sum, mut n) = (0.0, 0usize);
     for step in 1..=cfg.steps {
         let lr = cfg.lr * (step as f64 / cfg.warmup_steps.max(1) as f64).min(1.0);
         let pairs: Vec<&EvalClip> = (0..cfg.batch_size).map(|_| &train[rng.random_range(0..train.len())]).collect();
@@ -278,16 +276,16 @@ pub fn train(
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         model = optim.step(lr, model, grads);
         (sum, n) = (sum + v, n + 1);
+        log.step();
         progress(step, v);
         if step % 50 == 0 {
-            writeln!(log, "{}", serde_json::json!({"kind": "train", "step": step, "loss": sum / n as f64, "steps_per_s": n as f64 / t0.elapsed().as_secs_f64()})).map_err(io(log_path.clone()))?;
-            (sum, n, t0) = (0.0, 0, Instant::now());
+            log.train(serde_json::json!({"step": step, "loss": sum / n as f64}))?;
+            (sum, n) = (0.0, 0);
         }
         if step % cfg.val_every.max(1) == 0 || step == cfg.steps {
             let valid = model.valid();
             let r = validate(&valid, val, table, dim, &valid.motion.devices()[0]);
-            writeln!(log, "{}", serde_json::json!({"kind": "val", "step": step, "val": r}))
-                .map_err(io(log_path.clone()))?;
+            log.val(serde_json::json!({"step": step, "val": r}))?;
             if best.is_none_or(|b| r.r_precision_top3 + r.label_accuracy > b.r_precision_top3 + b.label_accuracy) {
                 best = Some(r);
                 let path = out.join("evaluator.bin");

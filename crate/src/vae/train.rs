@@ -6,8 +6,7 @@
 //! decay; checkpoints every few minutes ([`super::checkpoint`]), validation
 //! MPJPE ([`super::eval`]) and a JSON-lines log of the curves.
 
-use std::fs::{self, OpenOptions};
-use std::io::Write;
+use std::fs;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -24,7 +23,7 @@ use super::loss::{vae_loss, LossValues, LossWeights};
 use super::{Vae, VaeConfig};
 use crate::motion::normalize::Normalizer;
 use crate::motion::Features;
-use crate::training::TrainError;
+use crate::training::{CheckpointClock, RunLog, TrainError};
 
 const JOINTS: usize = 22;
 
@@ -335,13 +334,12 @@ pub fn train_on(
     // Dropout masks come from the backend's generator, which cannot be saved: reseed it per run.
     device.seed(cfg.seed ^ (state.step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
 
-    let log_path = out_dir.join("log.jsonl");
-    let mut log = OpenOptions::new().create(true).append(true).open(&log_path).map_err(io(log_path.clone()))?;
+    let mut log = RunLog::open(out_dir, true)?;
     let weights_path = out_dir.join("vae.bin");
     let started = Instant::now();
     let elapsed_before = state.elapsed_s;
-    let mut last_ckpt = Instant::now();
-    let (mut sum, mut n_sum, mut t_log) = (LossValues::default(), 0usize, Instant::now());
+    let mut clock = CheckpointClock::new(cfg.checkpoint_minutes);
+    let (mut sum, mut n_sum) = (LossValues::default(), 0usize);
     let mut last_train = LossValues::default();
     let mut last_val = None;
 
@@ -357,6 +355,7 @@ pub fn train_on(
         state.step += 1;
         sum.add(&v);
         n_sum += 1;
+        log.step();
         #[cfg(feature = "cli")]
         {
             bar.set_position(state.step as u64);
@@ -364,10 +363,8 @@ pub fn train_on(
         }
         if state.step % cfg.log_every.max(1) == 0 || state.step == cfg.max_steps {
             last_train = sum.scaled(1.0 / n_sum as f32);
-            let rate = n_sum as f64 / t_log.elapsed().as_secs_f64();
-            let row = serde_json::json!({"kind": "train", "step": state.step, "lr": lr, "steps_per_s": rate, "loss": last_train});
-            writeln!(log, "{row}").map_err(io(log_path.clone()))?;
-            (sum, n_sum, t_log) = (LossValues::default(), 0, Instant::now());
+            log.train(serde_json::json!({"step": state.step, "lr": lr, "loss": last_train}))?;
+            (sum, n_sum) = (LossValues::default(), 0);
         }
         let done = state.step == cfg.max_steps;
         let val_now = cfg.val_every > 0 && state.step % cfg.val_every == 0;
@@ -378,20 +375,19 @@ pub fn train_on(
                 "step {}: validation MPJPE {:.2} mm, loss {:.4}",
                 state.step, stats.mpjpe_mm, stats.loss.total
             ));
-            writeln!(log, "{}", serde_json::json!({"kind": "val", "step": state.step, "val": stats}))
-                .map_err(io(log_path.clone()))?;
+            log.val(serde_json::json!({"step": state.step, "val": stats}))?;
             if state.best_mpjpe_mm.is_none_or(|b| stats.mpjpe_mm < b) {
                 state.best_mpjpe_mm = Some(stats.mpjpe_mm);
                 model.valid().save_weights(&out_dir.join("vae_best.bin"))?;
             }
             last_val = Some(stats);
         }
-        if done || last_ckpt.elapsed().as_secs_f64() >= cfg.checkpoint_minutes * 60.0 {
+        if done || clock.due() {
             state.rng = RngState::of(&rng);
             state.elapsed_s = elapsed_before + started.elapsed().as_secs_f64();
             checkpoint::save(out_dir, &model, &optim, &state)?;
             model.valid().save_weights(&weights_path)?;
-            last_ckpt = Instant::now();
+            clock.restart();
         }
     }
     #[cfg(feature = "cli")]
