@@ -194,3 +194,28 @@ fn malformed_amc_names_file_and_line() {
     let e = read_files(&shared("hdm05/HDM_bd.asf"), &shared("hdm05/missing.amc.gz"), 120.0).unwrap_err().to_string();
     assert!(e.contains("missing.amc.gz"), "{e}");
 }
+
+/// The ASF/AMC reader on the repository's own fixture (no shared data needed): the
+/// unit scale (inches over `:units length`), the root's path, bone lengths held in
+/// every frame, and one rotation worked out by hand.
+#[test]
+fn asf_amc_fixture_by_hand() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/mocap");
+    let m = read_files(&dir.join("tiny.asf"), &dir.join("tiny.amc"), 120.0).unwrap();
+    assert_eq!(m.names, ["root", "lfemur", "ltibia", "ltibia/End", "lowerback", "lowerback/End"]);
+    assert_eq!(m.frames(), 3);
+    let s = 0.0254 / 0.45; // metres per file unit
+    let close = |a: Vec3, b: Vec3| norm(sub(a, b)) < 1e-9;
+    assert!(close(m.positions[0][0], [0.0, 36.0 * s, 0.0]));
+    assert!(close(m.positions[2][0], [1.0 * s, 36.0 * s, 2.0 * s]));
+    for p in &m.positions {
+        assert!((norm(sub(p[2], p[1])) - 7.34 * s).abs() < 1e-9, "femur length");
+        assert!((norm(sub(p[3], p[2])) - 6.98 * s).abs() < 1e-9, "tibia length");
+        assert!((norm(sub(p[5], p[4])) - 2.0 * s).abs() < 1e-9, "lower back length");
+        assert!(close(p[1], p[0]) && close(p[4], p[0]), "both chains start at the root");
+    }
+    // Frame 1: the lower back (direction +y, axis 0 0 0) turned 5° about z, the root not turned.
+    let a = 5f64.to_radians();
+    assert!(close(sub(m.positions[0][5], m.positions[0][4]), [-a.sin() * 2.0 * s, a.cos() * 2.0 * s, 0.0]));
+    assert!((m.frame_time - 1.0 / 120.0).abs() < 1e-12);
+}
