@@ -6,8 +6,9 @@
 //! Shapes: `small-49`, `small-16`, `paper-49`, `paper-16` (one denoiser step:
 //! forward, v-prediction MSE, backward, AdamW; batch 32, latents
 //! [32, T, 7, 32], 77 text tokens of which 12 valid, as
-//! `shared/perf/torch_train_bench.py`), and `vae` (one VAE step at its
-//! training batch, 64 windows of 64 frames). Default: all five. Each shape
+//! `shared/perf/torch_train_bench.py`), `vae` (one VAE step at its
+//! training batch, 64 windows of 64 frames) and `evaluator` (one step of the
+//! text-motion evaluator at its batch, synthetic clips). Default: all six. Each shape
 //! runs in its own process so its peak resident memory (VmHWM) is its own.
 //! `--torch` runs the PyTorch reference in the same run for the ratio column:
 //! it needs `SALAD_TORCH_PYTHON` (a Python with torch, numpy and einops) and
@@ -25,7 +26,7 @@ use std::time::Instant;
 #[global_allocator]
 static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-const SHAPES: [&str; 5] = ["small-49", "small-16", "paper-49", "paper-16", "vae"];
+const SHAPES: [&str; 6] = ["small-49", "small-16", "paper-49", "paper-16", "vae", "evaluator"];
 const BATCH: usize = 32;
 const TEXT_LEN: usize = 77;
 const TEXT_VALID: usize = 12;
@@ -116,6 +117,42 @@ fn vae_step(steps: usize) -> (f64, f64) {
     (secs, f64::NAN)
 }
 
+/// One evaluator step at its training batch (64 caption pairs + 64 labelled clips, crops
+/// of 40-160 frames) on synthetic clips and sentence embeddings.
+fn evaluator_step(steps: usize) -> (f64, f64) {
+    use salad::evaluation::train::{step_loss, EvalClip, EvaluatorTrainConfig};
+    use salad::evaluation::EvaluatorConfig;
+    let dev = Device::flex().autodiff();
+    let labels: Vec<String> = (0..26).map(|i| format!("label{i}")).collect();
+    let cfg = EvaluatorTrainConfig::new(EvaluatorConfig::new(labels));
+    let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(0);
+    let normal = rand_distr::StandardNormal;
+    use rand::RngExt;
+    let clips: Vec<EvalClip> = (0..256)
+        .map(|i| {
+            let frames = 160 + i % 37;
+            let features = (0..frames * 263).map(|_| rng.sample::<f32, _>(normal)).collect();
+            EvalClip { name: format!("c{i}"), features, frames, sentences: vec![i], label: Some(i % 26) }
+        })
+        .collect();
+    let table: Vec<Vec<f32>> = (0..256)
+        .map(|_| {
+            let v: Vec<f32> = (0..384).map(|_| rng.sample::<f32, _>(normal)).collect();
+            let n = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+            v.into_iter().map(|x| x / n).collect()
+        })
+        .collect();
+    let labelled: Vec<&EvalClip> = clips.iter().collect();
+    let mut model = cfg.evaluator.init(&dev).expect("config");
+    let mut optim = AdamWConfig::new().init();
+    let secs = median_s(steps, || {
+        let loss = step_loss(&model, &clips, &labelled, &table, &cfg, &mut rng, &dev);
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        model = optim.step(1e-3, model.clone(), grads);
+    });
+    (secs, f64::NAN)
+}
+
 /// One shape in this process: prints `shape seconds gflops peak_mb`.
 fn child(shape: &str, steps: usize) {
     let (secs, flops) = match shape {
@@ -124,6 +161,7 @@ fn child(shape: &str, steps: usize) {
         "paper-49" => denoiser_step(&DenoiserConfig::paper(), 49, steps.min(5)),
         "paper-16" => denoiser_step(&DenoiserConfig::paper(), 16, steps),
         "vae" => vae_step(steps),
+        "evaluator" => evaluator_step(steps),
         s => panic!("unknown shape {s:?}: one of {SHAPES:?}"),
     };
     println!("RESULT {shape} {secs:.4} {:.2} {:.0}", flops / secs / 1e9, peak_rss_mb());

@@ -139,6 +139,22 @@ fn cosine(a: &[f32], b: &[f32]) -> f32 {
 }
 
 /// The symmetric InfoNCE loss of a batch of (motion, caption) pairs.
+/// The loss of one training step: a batch of caption pairs for the contrastive
+/// term and a batch of labelled clips for the classifier, drawn from `rng`.
+pub fn step_loss(
+    model: &Evaluator,
+    train: &[EvalClip],
+    labelled: &[&EvalClip],
+    table: &[Vec<f32>],
+    cfg: &EvaluatorTrainConfig,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+) -> Tensor<1> {
+    let pairs: Vec<&EvalClip> = (0..cfg.batch_size).map(|_| &train[rng.random_range(0..train.len())]).collect();
+    let labels: Vec<&EvalClip> = (0..cfg.batch_size).map(|_| labelled[rng.random_range(0..labelled.len())]).collect();
+    contrastive(model, &pairs, table, cfg, rng, device) + classification(model, &labels, cfg, rng, device)
+}
+
 fn contrastive(
     e: &Evaluator,
     clips: &[&EvalClip],
@@ -264,11 +280,7 @@ pub fn train(
     let (mut sum, mut n) = (0.0, 0usize);
     for step in 1..=cfg.steps {
         let lr = cfg.lr * (step as f64 / cfg.warmup_steps.max(1) as f64).min(1.0);
-        let pairs: Vec<&EvalClip> = (0..cfg.batch_size).map(|_| &train[rng.random_range(0..train.len())]).collect();
-        let labels: Vec<&EvalClip> =
-            (0..cfg.batch_size).map(|_| labelled[rng.random_range(0..labelled.len())]).collect();
-        let loss = contrastive(&model, &pairs, table, cfg, &mut rng, device)
-            + classification(&model, &labels, cfg, &mut rng, device);
+        let loss = step_loss(&model, train, &labelled, table, cfg, &mut rng, device);
         let v = loss.clone().into_scalar::<f32>() as f64;
         if !v.is_finite() {
             return Err(EvalError::Diverged { step, loss: v });
