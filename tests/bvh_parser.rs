@@ -9,10 +9,7 @@ use salad::bvh::{gunzip_if_compressed, parse};
 use std::path::PathBuf;
 
 fn shared(p: &str) -> PathBuf {
-    let dir = std::env::var("SALAD_SHARED_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
-    dir.join(p)
+    common::shared_dir().join(p)
 }
 
 fn channel(c: bvh_anim::ChannelType) -> parse::Channel {
@@ -30,7 +27,7 @@ fn channel(c: bvh_anim::ChannelType) -> parse::Channel {
 
 #[test]
 fn reads_the_shared_files_as_bvh_anim_did() {
-    let Some(_) = common::shared_file("") else { return };
+    let Some(_) = common::shared_data() else { return };
     let mut seen = 0;
     for dir in ["bandai-namco/dataset-1/data", "bandai-namco/dataset-2/data", "cmu/bvh", "cmu/iclone-bvh"] {
         let d = shared(dir);

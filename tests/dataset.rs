@@ -10,12 +10,6 @@ use salad::data::loader::{label_of, load_labels, load_split};
 use salad::data::sources::{all_clips, ClipLabel, SourceClip};
 use std::path::{Path, PathBuf};
 
-fn shared() -> PathBuf {
-    std::env::var("SALAD_SHARED_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"))
-}
-
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("salad-dataset-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -24,7 +18,7 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn some_takes() -> Vec<SourceClip> {
-    let all = all_clips(&shared()).unwrap();
+    let all = all_clips(&common::shared_dir()).unwrap();
     // Every source and rig: Bandai Namco, CMU BVH (MotionBuilder rig), CMU ASF/AMC, CMU on the
     // iClone rig, and HDM05 (ASF/AMC, short clips).
     let pick = [
@@ -60,7 +54,7 @@ fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn builds_deterministically_and_reports_bad_takes() {
-    let Some(_) = common::shared_file("") else { return };
+    let Some(_) = common::shared_data() else { return };
     let mut takes = some_takes();
     assert!(takes.len() >= 20);
     // A malformed BVH, an unknown skeleton, a clip that is too short, a missing file.
@@ -158,10 +152,10 @@ fn builds_deterministically_and_reports_bad_takes() {
 
 #[test]
 fn a_take_that_begins_with_its_rest_pose_loses_that_frame() {
-    let Some(_) = common::shared_file("") else { return };
+    let Some(_) = common::shared_data() else { return };
     // cmu-mocap's 74_04 stores one frame with every rotation at zero, turned 180° from
     // the take, before the motion: kept, it gave the VAE an input 166 σ out.
-    let take = all_clips(&shared())
+    let take = all_clips(&common::shared_dir())
         .unwrap()
         .into_iter()
         .find(|c| c.take == "cmu_74_04")

@@ -10,13 +10,9 @@ use salad::data::npy;
 use salad::motion::features::{extract_features, Layout};
 use salad::motion::{recover_from_ric, Features};
 use salad::HUMANML3D;
-use std::path::PathBuf;
 
 fn reference(name: &str) -> npy::Array {
-    let dir = std::env::var("SALAD_SHARED_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
-    npy::read(&dir.join("humanml3d-reference").join(name)).expect("reference file")
+    npy::read(&common::shared_dir().join("humanml3d-reference").join(name)).expect("reference file")
 }
 
 fn joints_of(a: &npy::Array) -> Vec<Vec<[f64; 3]>> {
@@ -25,7 +21,7 @@ fn joints_of(a: &npy::Array) -> Vec<Vec<[f64; 3]>> {
 
 #[test]
 fn recover_from_ric_reproduces_official_joints() {
-    let Some(_) = common::shared_file("") else { return };
+    let Some(_) = common::shared_data() else { return };
     let vecs = reference("new_joint_vecs_012314.npy");
     let joints = reference("new_joints_012314.npy");
     assert_eq!(vecs.shape, vec![170, 263]);
@@ -47,7 +43,7 @@ fn recover_from_ric_reproduces_official_joints() {
 
 #[test]
 fn target_bones_match_reference() {
-    let Some(_) = common::shared_file("") else { return };
+    let Some(_) = common::shared_data() else { return };
     let joints = joints_of(&reference("new_joints_012314.npy"));
     let parents = HUMANML3D.parents();
     for (j, p) in parents.iter().enumerate().skip(1) {
@@ -72,7 +68,7 @@ fn target_bones_match_reference() {
 /// - every frame: foot contacts identical (they do not depend on facing).
 #[test]
 fn extract_features_reproduces_official_features() {
-    let Some(_) = common::shared_file("") else { return };
+    let Some(_) = common::shared_data() else { return };
     let vecs = reference("new_joint_vecs_012314.npy");
     let joints = joints_of(&reference("new_joints_012314.npy"));
     let canonical = salad::motion::features::canonicalize(&HUMANML3D, &joints);
@@ -99,7 +95,7 @@ fn extract_features_reproduces_official_features() {
 /// the floor, at the origin, facing +Z.
 #[test]
 fn canonicalize_is_idempotent_on_official_joints() {
-    let Some(_) = common::shared_file("") else { return };
+    let Some(_) = common::shared_data() else { return };
     let joints = joints_of(&reference("new_joints_012314.npy"));
     let c = salad::motion::features::canonicalize(&HUMANML3D, &joints);
     let max = c

@@ -164,14 +164,25 @@ fn holds_together(m: &salad::bvh::BvhMotion) {
     }
 }
 
+/// The ASF/AMC fixture, read once.
+fn fixtures() -> (Vec<u8>, Vec<u8>) {
+    static FILES: std::sync::OnceLock<(Vec<u8>, Vec<u8>)> = std::sync::OnceLock::new();
+    FILES.get_or_init(|| (fixture("tiny.asf"), fixture("tiny.amc"))).clone()
+}
+
 fn fixture(name: &str) -> Vec<u8> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/mocap").join(name);
     std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
-/// BVH seeds: the project's own export of a short motion (the rest pose sliding
-/// forward), and a real Bandai Namco file (gzip) when the shared data is here.
-fn bvh_seeds() -> Vec<Vec<u8>> {
+/// BVH seeds, made once: the project's own export of a short motion (the rest pose
+/// sliding forward), and a real Bandai Namco file (gzip) when the shared data is here.
+fn bvh_seeds() -> &'static [Vec<u8>] {
+    static SEEDS: std::sync::OnceLock<Vec<Vec<u8>>> = std::sync::OnceLock::new();
+    SEEDS.get_or_init(make_bvh_seeds)
+}
+
+fn make_bvh_seeds() -> Vec<Vec<u8>> {
     let skel = &salad::HUMANML3D;
     let (parents, offsets) = (skel.parents(), skel.target_offsets());
     let poses: Vec<Vec<[f64; 3]>> = (0..6)
@@ -205,7 +216,7 @@ proptest! {
 
     #[test]
     fn asf_amc_files(which in 0..2usize, e in edits()) {
-        let (asf, amc) = (fixture("tiny.asf"), fixture("tiny.amc"));
+        let (asf, amc) = fixtures();
         let (asf, amc) = if which == 0 { (apply(&asf, &e), amc) } else { (asf, apply(&amc, &e)) };
         if let Ok(m) = amc::read_bytes(&asf, &amc, 120.0, ("tiny.asf", "tiny.amc")) {
             holds_together(&m);

@@ -15,10 +15,7 @@ use salad::HUMANML3D;
 use std::path::PathBuf;
 
 fn shared(p: &str) -> PathBuf {
-    let dir = std::env::var("SALAD_SHARED_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
-    dir.join(p)
+    common::shared_dir().join(p)
 }
 
 /// A motion file of the shared data: BVH, or AMC (`asf` given) at `fps`.
@@ -77,26 +74,26 @@ fn check_motion(m: &BvhMotion, path: &str, rig: &str, fps: Option<f64>) {
 
 #[test]
 fn bandai_dataset1() {
-    let Some(_) = common::shared_file("") else { return };
+    let Some(_) = common::shared_data() else { return };
     check("bandai-namco/dataset-1/data/dataset-1_walk_normal_001.bvh.gz", "bandai-namco", None);
     check("bandai-namco/dataset-1/data/dataset-1_bow_old_001.bvh.gz", "bandai-namco", None);
 }
 
 #[test]
 fn bandai_dataset2() {
-    let Some(_) = common::shared_file("") else { return };
+    let Some(_) = common::shared_data() else { return };
     check("bandai-namco/dataset-2/data/dataset-2_wave-left-hand_elderly_001.bvh.gz", "bandai-namco", None);
 }
 
 #[test]
 fn cmu_motionbuilder_rig() {
-    let Some(_) = common::shared_file("") else { return };
+    let Some(_) = common::shared_data() else { return };
     check("cmu/bvh/02_01.bvh.gz", "cmu-motionbuilder", Some(120.0));
 }
 
 #[test]
 fn cmu_asf_rigs() {
-    let Some(_) = common::shared_file("") else { return };
+    let Some(_) = common::shared_data() else { return };
     check("cmu/bvh/16_01.bvh.gz", "cmu-asf", Some(120.0));
     check("cmu/bvh/75_17.bvh.gz", "cmu-asf-named", Some(60.0));
 }
@@ -111,7 +108,7 @@ fn unknown_rig_is_an_error() {
 
 #[test]
 fn vicon_asf_amc_rig() {
-    let Some(_) = common::shared_file("") else { return };
+    let Some(_) = common::shared_data() else { return };
     for (amc, asf) in [
         ("hdm05/HDM_bd_squat1Reps_001_120.amc.gz", "hdm05/HDM_bd.asf"),
         ("cmu/amc/02_05.amc.gz", "cmu/amc/02.asf"),
@@ -128,7 +125,7 @@ fn vicon_asf_amc_rig() {
 /// be dropped by `leading_rest_frames` in any case).
 #[test]
 fn cc_base_rig_and_its_first_frames() {
-    let Some(_) = common::shared_file("") else { return };
+    let Some(_) = common::shared_data() else { return };
     for take in ["05_02", "06_02", "06_15"] {
         let path = format!("cmu/iclone-bvh/{take}.bvh.gz");
         check(&path, "cc-base", Some(60.0));
@@ -154,7 +151,7 @@ fn cc_base_rig_and_its_first_frames() {
 /// HDM05 clips read from ASF/AMC, measured as the data's README reports them.
 #[test]
 fn asf_amc_reader_on_hdm05_clips() {
-    let Some(_) = common::shared_file("") else { return };
+    let Some(_) = common::shared_data() else { return };
     let height = |m: &BvhMotion, node: &str| -> Vec<f64> {
         let floor = m.positions.iter().flatten().map(|p| p[1]).fold(f64::INFINITY, f64::min);
         let i = m.node(node).unwrap();
@@ -185,7 +182,7 @@ fn asf_amc_reader_on_hdm05_clips() {
 
 #[test]
 fn malformed_amc_names_file_and_line() {
-    let Some(_) = common::shared_file("") else { return };
+    let Some(_) = common::shared_data() else { return };
     let asf = std::fs::read(shared("hdm05/HDM_bd.asf")).unwrap();
     let good = "#!OML:ASF x\n:FULLY-SPECIFIED\n:DEGREES\n1\nroot 0 17 0 0 0 0\nlowerback 1 2\n";
     let e =

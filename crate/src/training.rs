@@ -27,6 +27,11 @@ pub enum TrainError {
     Vae(#[from] crate::vae::VaeError),
 }
 
+/// `map_err` for a file operation of a run.
+pub(crate) fn io(path: &std::path::Path) -> impl Fn(std::io::Error) -> TrainError + '_ {
+    move |source| TrainError::Io { path: path.to_path_buf(), source }
+}
+
 /// A run's `log.jsonl`: one JSON object a line. `train` rows carry the steps per
 /// second since the previous train row; `val` rows are what the model reports.
 pub struct RunLog {
@@ -46,7 +51,7 @@ impl RunLog {
             .append(append)
             .truncate(!append)
             .open(&path)
-            .map_err(|source| TrainError::Io { path: path.clone(), source })?;
+            .map_err(io(&path))?;
         Ok(RunLog { path, file, since: std::time::Instant::now(), steps: 0 })
     }
 
@@ -73,7 +78,7 @@ impl RunLog {
         if let Some(r) = rate {
             fields["steps_per_s"] = r.into();
         }
-        writeln!(self.file, "{fields}").map_err(|source| TrainError::Io { path: self.path.clone(), source })
+        writeln!(self.file, "{fields}").map_err(io(&self.path))
     }
 }
 

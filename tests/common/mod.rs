@@ -37,6 +37,11 @@ pub fn optional(path: PathBuf, what: &str) -> Option<PathBuf> {
     None
 }
 
+/// The shared data folder, if this clone has it (see [`optional`]).
+pub fn shared_data() -> Option<PathBuf> {
+    shared_file("")
+}
+
 /// A file of the shared data, if this clone has it (see [`optional`]).
 pub fn shared_file(rel: &str) -> Option<PathBuf> {
     optional(shared_dir().join(rel), "the shared motion capture: ../shared/data or SALAD_SHARED_DATA")

@@ -7,7 +7,7 @@ use super::{Conditioning, Denoiser, DenoiserConfig, NoControl};
 use crate::diffusion::NoiseSchedule;
 use crate::text::cache::FeatureCache;
 pub use crate::training::TrainError;
-use crate::training::{CheckpointClock, RunLog};
+use crate::training::{io, CheckpointClock, RunLog};
 use crate::vae::checkpoint::RngState;
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
@@ -188,10 +188,6 @@ fn save(dir: &Path, model: &Denoiser, optim: &ModuleOptimizer, state: &State) ->
     std::fs::rename(&tmp, &cur).map_err(io(&cur))?;
     let weights = dir.join("denoiser.bin");
     std::fs::write(&weights, model.valid().to_bytes(&state.denoiser)?).map_err(io(&weights))
-}
-
-fn io(path: &Path) -> impl Fn(std::io::Error) -> TrainError + '_ {
-    move |source| TrainError::Io { path: path.to_path_buf(), source }
 }
 
 fn values_of<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, TrainError> {

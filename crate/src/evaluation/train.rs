@@ -7,7 +7,7 @@ use super::encoders::{motion_batch, Evaluator, EvaluatorConfig};
 use super::metrics::r_precision;
 use super::EvalError;
 use crate::text::TextEncoder;
-use crate::training::RunLog;
+use crate::training::{io, RunLog};
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::tensor::activation::log_softmax;
@@ -15,7 +15,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// One motion for the evaluator: z-normalised features, the rows of its
 /// captions in the sentence table, and its content label if it has one.
@@ -268,8 +268,7 @@ pub fn train(
             val.len()
         )));
     }
-    let io = |path: PathBuf| move |source| EvalError::Io { path, source };
-    std::fs::create_dir_all(out).map_err(io(out.into()))?;
+    std::fs::create_dir_all(out).map_err(io(out))?;
     let mut log = RunLog::open(out, false)?;
     device.seed(cfg.seed);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
@@ -301,7 +300,7 @@ pub fn train(
             if best.is_none_or(|b| r.r_precision_top3 + r.label_accuracy > b.r_precision_top3 + b.label_accuracy) {
                 best = Some(r);
                 let path = out.join("evaluator.bin");
-                std::fs::write(&path, valid.to_bytes(&cfg.evaluator)?).map_err(io(path.clone()))?;
+                std::fs::write(&path, valid.to_bytes(&cfg.evaluator)?).map_err(io(&path))?;
             }
         }
     }

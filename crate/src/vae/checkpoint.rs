@@ -23,7 +23,7 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 use super::{Vae, VaeConfig};
-use crate::training::TrainError;
+use crate::training::{io, TrainError};
 
 /// A ChaCha8 stream position, in JSON-safe form.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -70,27 +70,26 @@ fn dir(out_dir: &Path, name: &str) -> PathBuf {
 /// Writes a checkpoint of `model`, `optim` and `state` into `out_dir`.
 pub fn save(out_dir: &Path, model: &Vae, optim: &ModuleOptimizer, state: &TrainState) -> Result<(), TrainError> {
     let (tmp, cur, old) = (dir(out_dir, "checkpoint.tmp"), dir(out_dir, "checkpoint"), dir(out_dir, "checkpoint.old"));
-    let io = |p: &Path, source: std::io::Error| TrainError::Io { path: p.to_path_buf(), source };
     let ckpt = |message: String| TrainError::Checkpoint { path: tmp.clone(), message };
     if tmp.exists() {
-        fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+        fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
     }
-    fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    fs::create_dir_all(&tmp).map_err(io(&tmp))?;
     let model_bytes = model.clone().into_record().into_bytes().map_err(|e| ckpt(format!("model record: {e}")))?;
-    fs::write(tmp.join("model.bpk"), &*model_bytes).map_err(|e| io(&tmp, e))?;
+    fs::write(tmp.join("model.bpk"), &*model_bytes).map_err(io(&tmp))?;
     let optim_bytes = optim.into_bytes().map_err(|e| ckpt(format!("optimizer record: {e}")))?;
-    fs::write(tmp.join("optim.bpk"), &*optim_bytes).map_err(|e| io(&tmp, e))?;
+    fs::write(tmp.join("optim.bpk"), &*optim_bytes).map_err(io(&tmp))?;
     let json = serde_json::to_vec_pretty(state).expect("a train state serialises");
-    fs::write(tmp.join("state.json"), json).map_err(|e| io(&tmp, e))?;
+    fs::write(tmp.join("state.json"), json).map_err(io(&tmp))?;
     if old.exists() {
-        fs::remove_dir_all(&old).map_err(|e| io(&old, e))?;
+        fs::remove_dir_all(&old).map_err(io(&old))?;
     }
     if cur.exists() {
-        fs::rename(&cur, &old).map_err(|e| io(&cur, e))?;
+        fs::rename(&cur, &old).map_err(io(&cur))?;
     }
-    fs::rename(&tmp, &cur).map_err(|e| io(&tmp, e))?;
+    fs::rename(&tmp, &cur).map_err(io(&tmp))?;
     if old.exists() {
-        fs::remove_dir_all(&old).map_err(|e| io(&old, e))?;
+        fs::remove_dir_all(&old).map_err(io(&old))?;
     }
     Ok(())
 }
@@ -114,7 +113,7 @@ pub fn load(out_dir: &Path, optim: ModuleOptimizer, device: &Device) -> Result<O
     } else {
         return Ok(None);
     };
-    let read = |name: &str| fs::read(d.join(name)).map_err(|source| TrainError::Io { path: d.join(name), source });
+    let read = |name: &str| fs::read(d.join(name)).map_err(io(&d.join(name)));
     let ckpt = |message: String| TrainError::Checkpoint { path: d.clone(), message };
     let state: TrainState =
         serde_json::from_slice(&read("state.json")?).map_err(|e| ckpt(format!("corrupt state: {e}")))?;

@@ -23,7 +23,7 @@ use super::loss::{vae_loss, LossValues, LossWeights};
 use super::{Vae, VaeConfig};
 use crate::motion::normalize::Normalizer;
 use crate::motion::Features;
-use crate::training::{CheckpointClock, RunLog, TrainError};
+use crate::training::{io, CheckpointClock, RunLog, TrainError};
 
 const JOINTS: usize = 22;
 
@@ -278,11 +278,10 @@ pub fn train_on(
             cfg.window
         );
     }
-    let io = |path: PathBuf| move |source| TrainError::Io { path, source };
-    fs::create_dir_all(out_dir).map_err(io(out_dir.into()))?;
+    fs::create_dir_all(out_dir).map_err(io(out_dir))?;
     let cfg_json = serde_json::to_value(cfg).expect("a train config serialises");
     let cfg_path = out_dir.join("train_config.json");
-    fs::write(&cfg_path, serde_json::to_vec_pretty(&cfg_json).unwrap()).map_err(io(cfg_path.clone()))?;
+    fs::write(&cfg_path, serde_json::to_vec_pretty(&cfg_json).unwrap()).map_err(io(&cfg_path))?;
 
     // Fresh start or resume.
     let loaded = if resume { checkpoint::load(out_dir, cfg.optimizer(), device)? } else { None };
