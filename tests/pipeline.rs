@@ -12,6 +12,7 @@ use salad::motion::normalize::Normalizer;
 use salad::pipeline::bundle::{write_bundle, BUNDLE_FILES};
 use salad::pipeline::{Edit, EditRequest, GenerateRequest, Limits, Salad, SaladError};
 use salad::text::TextEncoder;
+use salad::training::Run;
 use salad::vae::{Vae, VaeConfig};
 use std::path::PathBuf;
 use std::sync::OnceLock;
@@ -316,9 +317,6 @@ fn train_losses(d: &std::path::Path) -> Vec<f64> {
     log_rows(d).iter().filter(|r| r["kind"] == "train").map(|r| r["loss"].as_f64().unwrap()).collect()
 }
 
-struct Quiet;
-impl salad::denoiser::train::TrainObserver for Quiet {}
-
 /// The tiny denoiser without dropout, batches of 3 from one length bucket, lr 2e-3.
 fn tiny_train_config() -> salad::denoiser::train::DenoiserTrainConfig {
     salad::denoiser::train::DenoiserTrainConfig {
@@ -354,7 +352,7 @@ fn hand_written_and_autodiff_training_give_the_same_loss_curve() {
         let dir = std::env::temp_dir().join(format!("salad-backprop-{hand_backward}-{}", std::process::id()));
         std::fs::remove_dir_all(&dir).ok();
         let run = DenoiserTrainConfig { hand_backward, init: Some(init.clone()), ..cfg.clone() };
-        train(&dev, &run, &clips, &[], &cache, &dir, false, &mut Quiet).unwrap();
+        train(&dev, &run, &clips, &[], &cache, Run::new(&dir)).unwrap();
         curves.push(train_losses(&dir));
         std::fs::remove_dir_all(&dir).ok();
     }
@@ -383,7 +381,7 @@ fn denoiser_training_learns_resumes_and_fine_tunes() {
     let dir = std::env::temp_dir().join(format!("salad-denoiser-train-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
     let dev = Device::flex().autodiff();
-    train(&dev, &cfg, &clips, &clips, &cache, &dir, false, &mut Quiet).unwrap();
+    train(&dev, &cfg, &clips, &clips, &cache, Run::new(&dir)).unwrap();
     let rows = log_rows;
     let log = rows(&dir);
     let train_loss: Vec<f64> =
@@ -395,21 +393,28 @@ fn denoiser_training_learns_resumes_and_fine_tunes() {
         assert!(dir.join(f).exists(), "{f}");
     }
     // Resume to 210 steps: the log goes on from step 200.
-    train(&dev, &DenoiserTrainConfig { max_steps: 210, ..cfg.clone() }, &clips, &clips, &cache, &dir, true, &mut Quiet)
-        .unwrap();
+    train(
+        &dev,
+        &DenoiserTrainConfig { max_steps: 210, ..cfg.clone() },
+        &clips,
+        &clips,
+        &cache,
+        Run::new(&dir).resume(true),
+    )
+    .unwrap();
     let steps: Vec<u64> = rows(&dir).iter().filter_map(|r| r["step"].as_u64()).collect();
     assert_eq!(*steps.last().unwrap(), 210);
     // A different architecture refuses to resume.
     let other = DenoiserTrainConfig { denoiser: DenoiserConfig { ff_dim: 32, ..cfg.denoiser.clone() }, ..cfg.clone() };
-    let err = train(&dev, &other, &clips, &clips, &cache, &dir, true, &mut Quiet).unwrap_err();
+    let err = train(&dev, &other, &clips, &clips, &cache, Run::new(&dir).resume(true)).unwrap_err();
     assert!(matches!(&err, TrainError::Config(m) if m.contains("differs")), "{err}");
     // Fine-tuning at lr 0 writes back the very weights it started from.
     let init = dir.join("denoiser.bin");
     let ft = DenoiserTrainConfig { init: Some(init.clone()), lr: 0.0, max_steps: 2, val_every: 0, ..cfg.clone() };
-    train(&dev, &ft, &clips, &clips, &cache, &dir.join("ft"), false, &mut Quiet).unwrap();
+    train(&dev, &ft, &clips, &clips, &cache, Run::new(dir.join("ft"))).unwrap();
     assert_eq!(std::fs::read(dir.join("ft/denoiser.bin")).unwrap(), std::fs::read(&init).unwrap());
     let wrong = DenoiserTrainConfig { denoiser: other.denoiser, ..ft.clone() };
-    let err = train(&dev, &wrong, &clips, &clips, &cache, &dir.join("ft2"), false, &mut Quiet).unwrap_err();
+    let err = train(&dev, &wrong, &clips, &clips, &cache, Run::new(dir.join("ft2"))).unwrap_err();
     assert!(matches!(&err, TrainError::Config(m) if m.contains("differs")), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }

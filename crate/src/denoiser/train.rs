@@ -1,24 +1,21 @@
 //! Training the denoiser: v-prediction MSE over the valid latent frames,
 //! captions dropped to the empty prompt with p = 0.1 (for guidance), AdamW
-//! with warm-up and a step decay, checkpoints and resume.
+//! with warm-up and a step decay, in the shared loop of [`crate::training`].
 
 use super::data::{frame_mask, sample_batch, text_batch, LatentClip, LengthBuckets};
 use super::{Conditioning, Denoiser, DenoiserConfig, NoControl};
 use crate::diffusion::NoiseSchedule;
 use crate::text::cache::FeatureCache;
 pub use crate::training::TrainError;
-use crate::training::{io, CheckpointClock, RunLog};
-use crate::vae::checkpoint::RngState;
+use crate::training::{io, LoopConfig, LrSchedule, Run, Task, Validation};
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
-use burn::store::ModuleRecord;
-use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor, TensorData};
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-use std::time::Instant;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct DenoiserTrainConfig {
@@ -83,29 +80,23 @@ impl Default for DenoiserTrainConfig {
 }
 
 impl DenoiserTrainConfig {
+    pub fn schedule(&self) -> LrSchedule {
+        LrSchedule {
+            lr: self.lr,
+            warmup_steps: self.warmup_steps,
+            milestones: vec![self.milestone],
+            gamma: self.gamma,
+            max_steps: self.max_steps,
+        }
+    }
+
     pub fn lr_at(&self, step: usize) -> f64 {
-        if step < self.warmup_steps {
-            return self.lr * (step + 1) as f64 / self.warmup_steps as f64;
-        }
-        if step as f64 >= self.milestone * self.max_steps as f64 {
-            self.lr * self.gamma
-        } else {
-            self.lr
-        }
+        self.schedule().at(step)
     }
 
     fn optimizer(&self) -> ModuleOptimizer {
         AdamWConfig::new().with_weight_decay(self.weight_decay).init()
     }
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct State {
-    step: usize,
-    rng: RngState,
-    denoiser: DenoiserConfig,
-    best_val: Option<f64>,
-    elapsed_s: f64,
 }
 
 /// One batch drawn for a step: noised latents, their v-prediction targets
@@ -174,51 +165,8 @@ fn hand_written_step(model: &Denoiser, d: Draw, seed: u64) -> Result<(f64, Gradi
     Ok(crate::backprop::loss_and_grads(model, &batch, seed, &Device::flex())?)
 }
 
-fn save(dir: &Path, model: &Denoiser, optim: &ModuleOptimizer, state: &State) -> Result<(), TrainError> {
-    let tmp = dir.join("checkpoint.tmp");
-    let cur = dir.join("checkpoint");
-    let ckpt = |e: String| TrainError::Checkpoint { path: tmp.clone(), message: e };
-    let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
-    let record = model.clone().into_record().into_bytes().map_err(|e| ckpt(e.to_string()))?;
-    std::fs::write(tmp.join("model.bpk"), &*record).map_err(io(&tmp))?;
-    std::fs::write(tmp.join("optim.bpk"), &*optim.into_bytes().map_err(|e| ckpt(e.to_string()))?).map_err(io(&tmp))?;
-    std::fs::write(tmp.join("state.json"), serde_json::to_vec_pretty(state).unwrap()).map_err(io(&tmp))?;
-    let _ = std::fs::remove_dir_all(&cur);
-    std::fs::rename(&tmp, &cur).map_err(io(&cur))?;
-    let weights = dir.join("denoiser.bin");
-    std::fs::write(&weights, model.valid().to_bytes(&state.denoiser)?).map_err(io(&weights))
-}
-
 fn values_of<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, TrainError> {
     t.into_data().try_into_vec::<f32>().map_err(|e| TrainError::Data(format!("{e:?}")))
-}
-
-fn load(
-    dir: &Path,
-    cfg: &DenoiserTrainConfig,
-    device: &Device,
-) -> Result<Option<(Denoiser, ModuleOptimizer, State)>, TrainError> {
-    let d = dir.join("checkpoint");
-    if !d.join("state.json").exists() {
-        return Ok(None);
-    }
-    let read = |n: &str| std::fs::read(d.join(n)).map_err(io(&d));
-    let ckpt = |e: String| TrainError::Checkpoint { path: d.clone(), message: e };
-    let state: State =
-        serde_json::from_slice(&read("state.json")?).map_err(|e| ckpt(format!("corrupt state.json: {e}")))?;
-    if state.denoiser != cfg.denoiser {
-        return Err(TrainError::Config(format!(
-            "the checkpoint's denoiser config {:?} differs from the requested {:?}",
-            state.denoiser, cfg.denoiser
-        )));
-    }
-    let record =
-        ModuleRecord::from_bytes(Bytes::from_bytes_vec(read("model.bpk")?)).map_err(|e| ckpt(e.to_string()))?;
-    let model = state.denoiser.init(device)?.try_load_record(record).map_err(|e| ckpt(e.to_string()))?;
-    let optim =
-        cfg.optimizer().from_bytes(Bytes::from_bytes_vec(read("optim.bpk")?)).map_err(|e| ckpt(e.to_string()))?;
-    Ok(Some((model, optim, state)))
 }
 
 /// burn draws a parameter's initial values when it is first read: reading
@@ -235,121 +183,132 @@ fn materialized(model: Denoiser) -> Denoiser {
     model
 }
 
-/// What a caller sees of a run: every step's loss and each saved checkpoint
-/// (e.g. to render sample motions from it).
-pub trait TrainObserver {
-    fn step(&mut self, _step: usize, _loss: f64) {}
-    fn checkpoint(&mut self, _step: usize, _model: &Denoiser) -> Result<(), TrainError> {
-        Ok(())
+/// The denoiser's part of a run.
+struct DenoiserTask<'a> {
+    cfg: &'a DenoiserTrainConfig,
+    schedule: NoiseSchedule,
+    cache: &'a FeatureCache,
+    train: &'a [LatentClip],
+    val: &'a [LatentClip],
+    buckets: (LengthBuckets, LengthBuckets),
+    hand: bool,
+}
+
+impl Task for DenoiserTask<'_> {
+    type Model = Denoiser;
+    type Loss = f64;
+
+    fn name(&self) -> &'static str {
+        "denoiser"
+    }
+
+    fn loop_config(&self) -> LoopConfig {
+        let c = self.cfg;
+        LoopConfig {
+            seed: c.seed,
+            max_steps: c.max_steps,
+            log_every: c.log_every,
+            val_every: c.val_every,
+            checkpoint_minutes: c.checkpoint_minutes,
+        }
+    }
+
+    fn schedule(&self) -> LrSchedule {
+        self.cfg.schedule()
+    }
+
+    fn optimizer(&self) -> ModuleOptimizer {
+        self.cfg.optimizer()
+    }
+
+    fn model_config(&self) -> serde_json::Value {
+        serde_json::to_value(&self.cfg.denoiser).expect("a denoiser config serialises")
+    }
+
+    fn train_config(&self) -> serde_json::Value {
+        serde_json::to_value(self.cfg).expect("a train config serialises")
+    }
+
+    fn new_model(&self, device: &Device) -> Result<Denoiser, TrainError> {
+        Ok(self.cfg.denoiser.init(device)?)
+    }
+
+    fn initial_model(&self, device: &Device) -> Result<Denoiser, TrainError> {
+        let Some(path) = &self.cfg.init else { return Ok(materialized(self.new_model(device)?)) };
+        let bytes = std::fs::read(path).map_err(io(path))?;
+        let (m, c) =
+            Denoiser::load_bytes(&bytes, device).map_err(|e| TrainError::Config(format!("{}: {e}", path.display())))?;
+        if c != self.cfg.denoiser {
+            return Err(TrainError::Config(format!(
+                "{}: its denoiser config {c:?} differs from the requested {:?}",
+                path.display(),
+                self.cfg.denoiser
+            )));
+        }
+        Ok(m)
+    }
+
+    fn step(
+        &mut self,
+        model: &Denoiser,
+        step: usize,
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> Result<(f64, GradientsParams), TrainError> {
+        let d = draw(&self.schedule, self.cache, self.train, &self.buckets.0, self.cfg, rng, device)?;
+        if self.hand {
+            // Dropout masks from the step, not the batch stream: both paths draw the same batches.
+            let seed = self.cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ step as u64;
+            return hand_written_step(model, d, seed);
+        }
+        let l = loss(model, d, self.cfg.denoiser.latent_dim, device);
+        Ok((l.clone().into_scalar::<f32>() as f64, GradientsParams::from_grads(l.backward(), model)))
+    }
+
+    /// A fixed-seed validation loss: the same 8 batches every time.
+    fn validate(&mut self, model: &Denoiser) -> Result<Option<Validation>, TrainError> {
+        if self.val.is_empty() {
+            return Ok(None);
+        }
+        let mut vr = ChaCha8Rng::seed_from_u64(99);
+        let device = model.input1.weight.device();
+        let mut sum = 0.0;
+        for _ in 0..8 {
+            let d = draw(&self.schedule, self.cache, self.val, &self.buckets.1, self.cfg, &mut vr, &device)?;
+            sum += loss(model, d, self.cfg.denoiser.latent_dim, &device).into_scalar::<f32>() as f64;
+        }
+        let v = sum / 8.0;
+        Ok(Some(Validation {
+            fields: serde_json::json!({ "loss": v }),
+            score: v,
+            summary: format!("validation loss {v:.4}"),
+        }))
+    }
+
+    fn checkpointed(&mut self, model: &Denoiser, dir: &Path) -> Result<(), TrainError> {
+        let weights = dir.join("denoiser.bin");
+        std::fs::write(&weights, model.to_bytes(&self.cfg.denoiser)?).map_err(io(&weights))
     }
 }
 
 /// Train on latent clips (from [`super::data::encode_clips`]) with cached
-/// caption features. `device` must have autodiff. Writes `out_dir/checkpoint/`,
-/// `denoiser.bin` (weights for shipping) and `log.jsonl`.
-#[allow(clippy::too_many_arguments)] // the model, its data and the run's settings
+/// caption features, in the shared loop ([`crate::training::run`]). `device`
+/// must have autodiff. Writes into `run.dir` the checkpoint, `denoiser.bin`
+/// (weights for shipping, at each checkpoint) and `log.jsonl`; returns the
+/// mean training loss of the last logging interval.
 pub fn train(
     device: &Device,
     cfg: &DenoiserTrainConfig,
     train: &[LatentClip],
     val: &[LatentClip],
     cache: &FeatureCache,
-    out_dir: &Path,
-    resume: bool,
-    observer: &mut dyn TrainObserver,
+    run: Run<'_, Denoiser>,
 ) -> Result<f64, TrainError> {
     if train.is_empty() {
         return Err(TrainError::Config("no training clips".into()));
     }
-    std::fs::create_dir_all(out_dir).map_err(io(out_dir))?;
-    let schedule = NoiseSchedule::salad();
-    let (train_buckets, val_buckets) =
-        (LengthBuckets::new(train, cfg.length_buckets), LengthBuckets::new(val, cfg.length_buckets));
-    let (mut model, mut optim, mut state) = match if resume { load(out_dir, cfg, device)? } else { None } {
-        Some(l) => l,
-        None => {
-            device.seed(cfg.seed);
-            let rng = RngState::of(&ChaCha8Rng::seed_from_u64(cfg.seed));
-            let model = match &cfg.init {
-                Some(path) => {
-                    let bytes = std::fs::read(path).map_err(io(path))?;
-                    let (m, c) = Denoiser::load_bytes(&bytes, device)
-                        .map_err(|e| TrainError::Config(format!("{}: {e}", path.display())))?;
-                    if c != cfg.denoiser {
-                        return Err(TrainError::Config(format!(
-                            "{}: its denoiser config {c:?} differs from the requested {:?}",
-                            path.display(),
-                            cfg.denoiser
-                        )));
-                    }
-                    m
-                }
-                None => materialized(cfg.denoiser.init(device)?),
-            };
-            (
-                model,
-                cfg.optimizer(),
-                State { step: 0, rng, denoiser: cfg.denoiser.clone(), best_val: None, elapsed_s: 0.0 },
-            )
-        }
-    };
-    device.seed(cfg.seed ^ state.step as u64);
-    let mut rng = state
-        .rng
-        .restore()
-        .map_err(|e| TrainError::Checkpoint { path: out_dir.join("checkpoint"), message: e.to_string() })?;
-    let mut log = RunLog::open(out_dir, true)?;
-    let (started, before) = (Instant::now(), state.elapsed_s);
-    let (mut clock, mut sum, mut n) = (CheckpointClock::new(cfg.checkpoint_minutes), 0f64, 0usize);
-    let mut last = f64::NAN;
+    let buckets = (LengthBuckets::new(train, cfg.length_buckets), LengthBuckets::new(val, cfg.length_buckets));
     let hand = hand_written(cfg, device);
-    while state.step < cfg.max_steps {
-        let lr = cfg.lr_at(state.step);
-        let d = draw(&schedule, cache, train, &train_buckets, cfg, &mut rng, device)?;
-        let (v, grads) = if hand {
-            // Dropout masks from the step, not the batch stream: both paths draw the same batches.
-            let seed = cfg.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ state.step as u64;
-            hand_written_step(&model, d, seed)?
-        } else {
-            let l = loss(&model, d, cfg.denoiser.latent_dim, device);
-            (l.clone().into_scalar::<f32>() as f64, GradientsParams::from_grads(l.backward(), &model))
-        };
-        if !v.is_finite() {
-            return Err(TrainError::Diverged { step: state.step, loss: v });
-        }
-        model = optim.step(lr, model, grads);
-        state.step += 1;
-        (sum, n) = (sum + v, n + 1);
-        log.step();
-        observer.step(state.step, v);
-        if state.step % cfg.log_every.max(1) == 0 {
-            last = sum / n as f64;
-            log.train(serde_json::json!({"step": state.step, "lr": lr, "loss": last}))?;
-            (sum, n) = (0.0, 0);
-        }
-        let done = state.step == cfg.max_steps;
-        if (cfg.val_every > 0 && state.step % cfg.val_every == 0 || done) && !val.is_empty() {
-            // A fixed-seed validation loss: the same batches every time.
-            let mut vr = ChaCha8Rng::seed_from_u64(99);
-            let valid = model.valid();
-            let vdev = valid.input1.weight.device();
-            let vals: Vec<f64> = (0..8)
-                .map(|_| {
-                    let d = draw(&schedule, cache, val, &val_buckets, cfg, &mut vr, &vdev)?;
-                    Ok::<_, TrainError>(loss(&valid, d, cfg.denoiser.latent_dim, &vdev).into_scalar::<f32>() as f64)
-                })
-                .collect::<Result<_, _>>()?;
-            let vloss = vals.iter().sum::<f64>() / vals.len() as f64;
-            log.val(serde_json::json!({"step": state.step, "loss": vloss}))?;
-            state.best_val = Some(state.best_val.map_or(vloss, |b: f64| b.min(vloss)));
-        }
-        if done || clock.due() {
-            state.rng = RngState::of(&rng);
-            state.elapsed_s = before + started.elapsed().as_secs_f64();
-            save(out_dir, &model, &optim, &state)?;
-            observer.checkpoint(state.step, &model.valid())?;
-            clock.restart();
-        }
-    }
-    Ok(if n > 0 { sum / n as f64 } else { last })
+    let mut task = DenoiserTask { cfg, schedule: NoiseSchedule::salad(), cache, train, val, buckets, hand };
+    Ok(crate::training::run(&mut task, device, run)?.1.last_train)
 }

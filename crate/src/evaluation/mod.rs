@@ -24,8 +24,6 @@ pub enum EvalError {
     Weights(#[from] crate::store::StoreError),
     #[error(transparent)]
     Text(#[from] crate::text::TextError),
-    #[error("step {step}: the evaluator's loss is {loss} (diverged)")]
-    Diverged { step: usize, loss: f64 },
     /// Too few clips or codes for what was asked.
     #[error("{0}")]
     TooFew(String),

@@ -7,13 +7,13 @@ use super::encoders::{motion_batch, Evaluator, EvaluatorConfig};
 use super::metrics::r_precision;
 use super::EvalError;
 use crate::text::TextEncoder;
-use crate::training::{io, RunLog};
+use crate::training::{io, LoopConfig, LrSchedule, Run, Task, TrainError, Validation};
 use burn::module::Module;
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::activation::log_softmax;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::rngs::ChaCha8Rng;
-use rand::{RngExt, SeedableRng};
+use rand::RngExt;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -45,6 +45,18 @@ pub struct EvaluatorTrainConfig {
     pub min_crop: usize,
     pub max_crop: usize,
     pub val_every: usize,
+    #[serde(default = "fifty")]
+    pub log_every: usize,
+    #[serde(default = "five")]
+    pub checkpoint_minutes: f64,
+}
+
+fn fifty() -> usize {
+    50
+}
+
+fn five() -> f64 {
+    5.0
 }
 
 impl EvaluatorTrainConfig {
@@ -62,6 +74,8 @@ impl EvaluatorTrainConfig {
             min_crop: 40,
             max_crop: 160,
             val_every: 250,
+            log_every: fifty(),
+            checkpoint_minutes: five(),
         }
     }
 }
@@ -138,7 +152,6 @@ fn cosine(a: &[f32], b: &[f32]) -> f32 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// The symmetric InfoNCE loss of a batch of (motion, caption) pairs.
 /// The loss of one training step: a batch of caption pairs for the contrastive
 /// term and a batch of labelled clips for the classifier, drawn from `rng`.
 pub fn step_loss(
@@ -246,17 +259,103 @@ pub fn argmax(v: &[f32]) -> usize {
     v.iter().enumerate().fold((0, f32::NEG_INFINITY), |(bi, bv), (i, &x)| if x > bv { (i, x) } else { (bi, bv) }).0
 }
 
-/// Train on `train` (validating on `val`), writing `out/evaluator.bin` (the
-/// weights of the best validation top-3) and `out/log.jsonl`. `device` must
-/// have autodiff. Returns the best validation numbers.
+/// The evaluator's part of a run.
+struct EvaluatorTask<'a> {
+    cfg: &'a EvaluatorTrainConfig,
+    train: &'a [EvalClip],
+    labelled: Vec<&'a EvalClip>,
+    val: &'a [EvalClip],
+    table: &'a [Vec<f32>],
+    last: Option<EvalValidation>,
+    best: Option<EvalValidation>,
+}
+
+impl Task for EvaluatorTask<'_> {
+    type Model = Evaluator;
+    type Loss = f64;
+
+    fn name(&self) -> &'static str {
+        "evaluator"
+    }
+
+    fn loop_config(&self) -> LoopConfig {
+        let c = self.cfg;
+        LoopConfig {
+            seed: c.seed,
+            max_steps: c.steps,
+            log_every: c.log_every,
+            val_every: c.val_every,
+            checkpoint_minutes: c.checkpoint_minutes,
+        }
+    }
+
+    fn schedule(&self) -> LrSchedule {
+        let c = self.cfg;
+        LrSchedule { lr: c.lr, warmup_steps: c.warmup_steps, milestones: vec![], gamma: 1.0, max_steps: c.steps }
+    }
+
+    fn optimizer(&self) -> ModuleOptimizer {
+        AdamWConfig::new().with_weight_decay(self.cfg.weight_decay).init()
+    }
+
+    fn model_config(&self) -> serde_json::Value {
+        serde_json::to_value(&self.cfg.evaluator).expect("an evaluator config serialises")
+    }
+
+    fn train_config(&self) -> serde_json::Value {
+        serde_json::to_value(self.cfg).expect("a train config serialises")
+    }
+
+    fn new_model(&self, device: &Device) -> Result<Evaluator, TrainError> {
+        Ok(self.cfg.evaluator.init(device)?)
+    }
+
+    fn step(
+        &mut self,
+        model: &Evaluator,
+        _step: usize,
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> Result<(f64, GradientsParams), TrainError> {
+        let loss = step_loss(model, self.train, &self.labelled, self.table, self.cfg, rng, device);
+        let v = loss.clone().into_scalar::<f32>() as f64;
+        Ok((v, GradientsParams::from_grads(loss.backward(), model)))
+    }
+
+    /// Retrieval and label accuracy; the score ranks their sum.
+    fn validate(&mut self, model: &Evaluator) -> Result<Option<Validation>, TrainError> {
+        let r = validate(model, self.val, self.table, self.cfg.evaluator.feature_dim, &model.motion.devices()[0]);
+        self.last = Some(r);
+        Ok(Some(Validation {
+            fields: serde_json::json!({ "val": r }),
+            score: -(r.r_precision_top3 + r.label_accuracy),
+            summary: format!(
+                "R-precision top-1 {:.3}, top-3 {:.3}, label accuracy {:.3}",
+                r.r_precision_top1, r.r_precision_top3, r.label_accuracy
+            ),
+        }))
+    }
+
+    fn best(&mut self, model: &Evaluator, dir: &Path) -> Result<(), TrainError> {
+        self.best = self.last;
+        let path = dir.join("evaluator.bin");
+        std::fs::write(&path, model.to_bytes(&self.cfg.evaluator)?).map_err(io(&path))
+    }
+}
+
+/// Train on `train` (validating on `val`) in the shared loop
+/// ([`crate::training::run`]), writing into `run.dir` the checkpoint,
+/// `evaluator.bin` (the weights of the best validation top-3 plus label
+/// accuracy) and `log.jsonl`. `device` must have autodiff. Returns this
+/// run's best validation numbers (the last ones when a resumed run found
+/// none better than before).
 pub fn train(
     device: &Device,
     cfg: &EvaluatorTrainConfig,
     train: &[EvalClip],
     val: &[EvalClip],
     table: &[Vec<f32>],
-    out: &Path,
-    mut progress: impl FnMut(usize, f64),
+    run: Run<'_, Evaluator>,
 ) -> Result<EvalValidation, EvalError> {
     let labelled: Vec<&EvalClip> = train.iter().filter(|c| c.label.is_some()).collect();
     if train.len() < cfg.batch_size || labelled.len() < cfg.batch_size || val.is_empty() {
@@ -268,48 +367,15 @@ pub fn train(
             val.len()
         )));
     }
-    std::fs::create_dir_all(out).map_err(io(out))?;
-    let mut log = RunLog::open(out, false)?;
-    device.seed(cfg.seed);
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let mut model = cfg.evaluator.init(device)?;
-    let mut optim = AdamWConfig::new().with_weight_decay(cfg.weight_decay).init();
-    let dim = cfg.evaluator.feature_dim;
-    let mut best: Option<EvalValidation> = None;
-    let (mut sum, mut n) = (0.0, 0usize);
-    for step in 1..=cfg.steps {
-        let lr = cfg.lr * (step as f64 / cfg.warmup_steps.max(1) as f64).min(1.0);
-        let loss = step_loss(&model, train, &labelled, table, cfg, &mut rng, device);
-        let v = loss.clone().into_scalar::<f32>() as f64;
-        if !v.is_finite() {
-            return Err(EvalError::Diverged { step, loss: v });
-        }
-        let grads = GradientsParams::from_grads(loss.backward(), &model);
-        model = optim.step(lr, model, grads);
-        (sum, n) = (sum + v, n + 1);
-        log.step();
-        progress(step, v);
-        if step % 50 == 0 {
-            log.train(serde_json::json!({"step": step, "loss": sum / n as f64}))?;
-            (sum, n) = (0.0, 0);
-        }
-        if step % cfg.val_every.max(1) == 0 || step == cfg.steps {
-            let valid = model.valid();
-            let r = validate(&valid, val, table, dim, &valid.motion.devices()[0]);
-            log.val(serde_json::json!({"step": step, "val": r}))?;
-            if best.is_none_or(|b| r.r_precision_top3 + r.label_accuracy > b.r_precision_top3 + b.label_accuracy) {
-                best = Some(r);
-                let path = out.join("evaluator.bin");
-                std::fs::write(&path, valid.to_bytes(&cfg.evaluator)?).map_err(io(&path))?;
-            }
-        }
-    }
-    best.ok_or_else(|| EvalError::TooFew("no validation ran".into()))
+    let mut task = EvaluatorTask { cfg, train, labelled, val, table, last: None, best: None };
+    crate::training::run(&mut task, device, run)?;
+    task.best.or(task.last).ok_or_else(|| EvalError::TooFew("no validation ran".into()))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
 
     /// Two kinds of motion (features around +1 or −1), each with its own caption.
@@ -349,13 +415,13 @@ mod tests {
         let table = vec![vec![1.0, 0.0, 0.0, 0.0], vec![0.0, 1.0, 0.0, 0.0]];
         let device = Device::flex();
         let best =
-            train(&device.clone().autodiff(), &cfg, &clips(48, 1), &clips(64, 2), &table, &dir, |_, _| {}).unwrap();
+            train(&device.clone().autodiff(), &cfg, &clips(48, 1), &clips(64, 2), &table, Run::new(&dir)).unwrap();
         assert_eq!(best.label_accuracy, 1.0, "{best:?}");
         let (e, _) = Evaluator::load_bytes(&std::fs::read(dir.join("evaluator.bin")).unwrap(), &device).unwrap();
         assert_eq!(validate(&e, &clips(64, 2), &table, 6, &device).label_accuracy, 1.0);
         let log = std::fs::read_to_string(dir.join("log.jsonl")).unwrap();
         assert!(log.contains("\"val\""));
-        assert!(train(&device.clone().autodiff(), &cfg, &clips(4, 1), &clips(4, 2), &table, &dir, |_, _| {})
+        assert!(train(&device.clone().autodiff(), &cfg, &clips(4, 1), &clips(4, 2), &table, Run::new(&dir))
             .unwrap_err()
             .to_string()
             .contains("too few"));

@@ -8,10 +8,8 @@
 //! - [`pool`]: STPool / STUnpool over the 22 → 12 → 7 hierarchy;
 //! - [`model`]: the VAE; [`store`]: its weights file (also in wasm);
 //! - [`loss`]: the training objective; [`eval`]: reconstruction and MPJPE;
-//! - `train`, `checkpoint`: the training loop and its checkpoints (feature `train`).
+//! - `train`: its part of the shared training loop (feature `train`).
 
-#[cfg(feature = "train")]
-pub mod checkpoint;
 pub mod config;
 pub mod conv;
 pub mod eval;
@@ -31,7 +29,7 @@ pub use eval::{decode_features, encode_features, mpjpe_mm, reconstruct, validate
 pub use loss::{vae_loss, LossValues, LossWeights, VaeLoss};
 pub use model::{reparameterize, Vae, VaeOutput, TIME_DOWNSAMPLE};
 #[cfg(feature = "train")]
-pub use train::{train, train_on, TrainConfig, TrainReport};
+pub use train::{train, train_on, TrainConfig, TrainReport, VaeData};
 
 /// Errors of the VAE: bad shapes, bad configs, bad weights files.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -1,29 +1,26 @@
-//! Training loop of the VAE (`VAETrainer.train` of `models/vae/trainer.py`),
-//! native only.
+//! Training the VAE (`VAETrainer.train` of `models/vae/trainer.py`), native
+//! only, in the shared loop of [`crate::training`].
 //!
 //! Random 64-frame windows of z-normalised clips, the loss of [`super::loss`],
 //! AdamW (lr 2e-4, betas (0.9, 0.99), no weight decay), linear warm-up, step
-//! decay; checkpoints every few minutes ([`super::checkpoint`]), validation
-//! MPJPE ([`super::eval`]) and a JSON-lines log of the curves.
+//! decay, validation MPJPE ([`super::eval`]).
 
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::rngs::ChaCha8Rng;
-use rand::{RngExt, SeedableRng};
+use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
-use super::checkpoint::{self, RngState, TrainState};
 use super::eval::{validate, ValStats};
 use super::loss::{vae_loss, LossValues, LossWeights};
 use super::{Vae, VaeConfig};
 use crate::motion::normalize::Normalizer;
 use crate::motion::Features;
-use crate::training::{io, CheckpointClock, RunLog, TrainError};
+use crate::training::{io, LoopConfig, LrSchedule, Run, Task, Terms, TrainError, Validation};
 
 const JOINTS: usize = 22;
 
@@ -96,13 +93,19 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    pub fn schedule(&self) -> LrSchedule {
+        LrSchedule {
+            lr: self.lr,
+            warmup_steps: self.warmup_steps,
+            milestones: self.milestones.clone(),
+            gamma: self.gamma,
+            max_steps: self.max_steps,
+        }
+    }
+
     /// Learning rate of (0-based) step `step`.
     pub fn lr_at(&self, step: usize) -> f64 {
-        if step < self.warmup_steps {
-            return self.lr * (step + 1) as f64 / self.warmup_steps as f64;
-        }
-        let passed = self.milestones.iter().filter(|&&m| step as f64 >= m * self.max_steps as f64).count();
-        self.lr * self.gamma.powi(passed as i32)
+        self.schedule().at(step)
     }
 
     pub fn optimizer(&self) -> ModuleOptimizer {
@@ -199,6 +202,19 @@ impl<'a> WindowSampler<'a> {
     }
 }
 
+/// The loss terms and gradients of the normalised batch `x`.
+pub fn loss_and_grads(
+    model: &Vae,
+    x: Tensor<3>,
+    rng: &mut ChaCha8Rng,
+    weights: &LossWeights,
+) -> Result<(LossValues, GradientsParams), TrainError> {
+    let out = model.forward(x.clone(), rng)?;
+    let loss = vae_loss(&out, x, weights, JOINTS);
+    let values = loss.values();
+    Ok((values, GradientsParams::from_grads(loss.total.backward(), model)))
+}
+
 /// Optimisation step `step` on the normalised batch `x`; returns the loss terms.
 pub fn train_step(
     model: Vae,
@@ -208,50 +224,154 @@ pub fn train_step(
     weights: &LossWeights,
     (lr, step): (f64, usize),
 ) -> Result<(Vae, LossValues), TrainError> {
-    let out = model.forward(x.clone(), rng)?;
-    let loss = vae_loss(&out, x, weights, JOINTS);
-    let values = loss.values();
+    let (values, grads) = loss_and_grads(&model, x, rng, weights)?;
     if !values.total.is_finite() {
         return Err(TrainError::Diverged { step, loss: values.total as f64 });
     }
-    let grads = GradientsParams::from_grads(loss.total.backward(), &model);
     Ok((optim.step(lr, model, grads), values))
 }
 
-/// [`train_on`] on the CPU (burn's Flex backend with autodiff).
-pub fn train(
-    cfg: &TrainConfig,
-    train: &[Features],
-    val: &[Features],
-    normalizer: &Normalizer,
-    out_dir: &Path,
-    resume: bool,
-) -> Result<TrainReport, TrainError> {
-    train_on(&Device::flex().autodiff(), cfg, train, val, normalizer, out_dir, resume)
+impl Terms for LossValues {
+    fn total(&self) -> f64 {
+        self.total as f64
+    }
+    fn add(&mut self, other: &Self) {
+        LossValues::add(self, other);
+    }
+    fn scaled(&self, s: f64) -> Self {
+        LossValues::scaled(self, s as f32)
+    }
+    fn describe(&self) -> String {
+        format!("loss {:.4} rec {:.4} kl {:.3}", self.total, self.recon, self.kl)
+    }
 }
 
-/// Trains a VAE on RAW (unnormalised) 263-dim clips at 20 fps. Clips shorter
-/// than the window are skipped (counted in the report). With `resume`, goes
-/// on from `out_dir/checkpoint` when there is one (else starts afresh); the
-/// VAE config must be the checkpoint's, the rest of `cfg` may change (a
-/// larger `max_steps` extends a run; milestones then move with it).
-/// `device` must have autodiff (`Device::flex().autodiff()`).
+/// The VAE's part of a run: random windows, the VAE loss, validation MPJPE.
+struct VaeTask<'a> {
+    cfg: &'a TrainConfig,
+    sampler: WindowSampler<'a>,
+    val_clips: Vec<&'a Features>,
+    normalizer: &'a Normalizer,
+    last_val: Option<ValStats>,
+}
+
+impl Task for VaeTask<'_> {
+    type Model = Vae;
+    type Loss = LossValues;
+
+    fn name(&self) -> &'static str {
+        "VAE"
+    }
+
+    fn loop_config(&self) -> LoopConfig {
+        let c = self.cfg;
+        LoopConfig {
+            seed: c.seed,
+            max_steps: c.max_steps,
+            log_every: c.log_every,
+            val_every: c.val_every,
+            checkpoint_minutes: c.checkpoint_minutes,
+        }
+    }
+
+    fn schedule(&self) -> LrSchedule {
+        self.cfg.schedule()
+    }
+
+    fn optimizer(&self) -> ModuleOptimizer {
+        self.cfg.optimizer()
+    }
+
+    fn model_config(&self) -> serde_json::Value {
+        serde_json::to_value(&self.cfg.vae).expect("a VAE config serialises")
+    }
+
+    fn train_config(&self) -> serde_json::Value {
+        serde_json::to_value(self.cfg).expect("a train config serialises")
+    }
+
+    fn new_model(&self, device: &Device) -> Result<Vae, TrainError> {
+        Ok(Vae::new(&self.cfg.vae, device)?)
+    }
+
+    fn initial_model(&self, device: &Device) -> Result<Vae, TrainError> {
+        let Some(path) = &self.cfg.init else { return self.new_model(device) };
+        let m = Vae::load_weights(path, device)?;
+        if m.config != self.cfg.vae {
+            return Err(TrainError::Config(format!(
+                "{}: its VAE config {:?} differs from the requested {:?}",
+                path.display(),
+                m.config,
+                self.cfg.vae
+            )));
+        }
+        Ok(m)
+    }
+
+    fn step(
+        &mut self,
+        model: &Vae,
+        _step: usize,
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> Result<(LossValues, GradientsParams), TrainError> {
+        let (b, w, dim) = (self.cfg.batch_size, self.cfg.window, self.normalizer.dim());
+        let x = Tensor::from_data(TensorData::new(self.sampler.batch(rng, b, self.normalizer), [b, w, dim]), device);
+        loss_and_grads(model, x, rng, &self.cfg.loss)
+    }
+
+    fn validate(&mut self, model: &Vae) -> Result<Option<Validation>, TrainError> {
+        if self.val_clips.is_empty() {
+            return Ok(None);
+        }
+        let stats = validate(model, &self.val_clips, self.normalizer, &self.cfg.loss)?;
+        let summary = format!("validation MPJPE {:.2} mm, loss {:.4}", stats.mpjpe_mm, stats.loss.total);
+        let fields = serde_json::json!({ "val": stats });
+        self.last_val = Some(stats);
+        Ok(Some(Validation { fields, score: stats.mpjpe_mm, summary }))
+    }
+
+    fn best(&mut self, model: &Vae, dir: &Path) -> Result<(), TrainError> {
+        Ok(model.save_weights(&dir.join("vae_best.bin"))?)
+    }
+
+    fn checkpointed(&mut self, model: &Vae, dir: &Path) -> Result<(), TrainError> {
+        Ok(model.save_weights(&dir.join("vae.bin"))?)
+    }
+}
+
+/// [`train_on`] on the CPU (burn's Flex backend with autodiff), unobserved.
+pub fn train(cfg: &TrainConfig, data: VaeData<'_>, out_dir: &Path, resume: bool) -> Result<TrainReport, TrainError> {
+    train_on(&Device::flex().autodiff(), cfg, data, Run::new(out_dir).resume(resume))
+}
+
+/// The clips a VAE trains and validates on: RAW (unnormalised) 263-dim
+/// features at 20 fps, and the normaliser of the training split.
+#[derive(Clone, Copy)]
+pub struct VaeData<'a> {
+    pub train: &'a [Features],
+    pub val: &'a [Features],
+    pub normalizer: &'a Normalizer,
+}
+
+/// Trains a VAE in the shared loop ([`crate::training::run`]). Clips shorter
+/// than the window are skipped (counted in the report). On resume the VAE
+/// config must be the checkpoint's; the rest of `cfg` may change (a larger
+/// `max_steps` extends a run; milestones then move with it). `device` must
+/// have autodiff (`Device::flex().autodiff()`).
 ///
-/// Writes to `out_dir`: `checkpoint/` (see [`super::checkpoint`]), `vae.bin`
-/// (weights for shipping, at every checkpoint), `vae_best.bin` (weights of
-/// the lowest validation MPJPE), `log.jsonl` (one JSON object per line:
-/// `{"kind":"train","step","lr","steps_per_s","loss":{total,recon,pos,vel,kl}}`
-/// every `log_every` steps, `{"kind":"val","step","val":{mpjpe_mm,loss,clips,frames}}`
-/// at every validation), `train_config.json`.
+/// Writes to `run.dir`: `checkpoint/`, `log.jsonl` (train rows carry the
+/// loss terms `{total,recon,pos,vel,kl,heading}`, val rows
+/// `{"val":{mpjpe_mm,loss,clips,frames}}`), `vae.bin` (weights for shipping,
+/// at every checkpoint), `vae_best.bin` (those of the lowest validation
+/// MPJPE) and `train_config.json`.
 pub fn train_on(
     device: &Device,
     cfg: &TrainConfig,
-    train: &[Features],
-    val: &[Features],
-    normalizer: &Normalizer,
-    out_dir: &Path,
-    resume: bool,
+    data: VaeData<'_>,
+    run: Run<'_, Vae>,
 ) -> Result<TrainReport, TrainError> {
+    let VaeData { train, val, normalizer } = data;
     if !cfg.window.is_multiple_of(super::TIME_DOWNSAMPLE) || cfg.window == 0 || cfg.batch_size == 0 {
         let m = format!("window {} must be a positive multiple of 4, batch size positive", cfg.window);
         return Err(TrainError::Config(m));
@@ -278,143 +398,28 @@ pub fn train_on(
             cfg.window
         );
     }
-    fs::create_dir_all(out_dir).map_err(io(out_dir))?;
-    let cfg_json = serde_json::to_value(cfg).expect("a train config serialises");
+    let out_dir = run.dir.clone();
+    fs::create_dir_all(&out_dir).map_err(io(&out_dir))?;
     let cfg_path = out_dir.join("train_config.json");
-    fs::write(&cfg_path, serde_json::to_vec_pretty(&cfg_json).unwrap()).map_err(io(&cfg_path))?;
+    let cfg_json = serde_json::to_vec_pretty(cfg).expect("a train config serialises");
+    fs::write(&cfg_path, cfg_json).map_err(io(&cfg_path))?;
 
-    // Fresh start or resume.
-    let loaded = if resume { checkpoint::load(out_dir, cfg.optimizer(), device)? } else { None };
-    let (mut model, mut optim, mut state) = match loaded {
-        Some(l) => {
-            if l.state.vae != cfg.vae {
-                return Err(TrainError::Config(format!(
-                    "the checkpoint's VAE config {:?} differs from the requested {:?}",
-                    l.state.vae, cfg.vae
-                )));
-            }
-            (l.model, l.optim, l.state)
-        }
-        None => {
-            device.seed(cfg.seed);
-            let model = match &cfg.init {
-                Some(path) => {
-                    let m = Vae::load_weights(path, device)?;
-                    if m.config != cfg.vae {
-                        return Err(TrainError::Config(format!(
-                            "{}: its VAE config {:?} differs from the requested {:?}",
-                            path.display(),
-                            m.config,
-                            cfg.vae
-                        )));
-                    }
-                    m
-                }
-                None => Vae::new(&cfg.vae, device)?,
-            };
-            let rng = RngState::of(&ChaCha8Rng::seed_from_u64(cfg.seed));
-            let state = TrainState {
-                step: 0,
-                rng,
-                vae: cfg.vae.clone(),
-                train_config: cfg_json.clone(),
-                best_mpjpe_mm: None,
-                elapsed_s: 0.0,
-            };
-            (model, cfg.optimizer(), state)
-        }
-    };
-    let resumed_from = (state.step > 0).then_some(state.step);
-    state.train_config = cfg_json;
-    let mut rng = state.rng.restore().map_err(|e| TrainError::Checkpoint {
-        path: out_dir.join("checkpoint"),
-        message: format!("bad RNG position {:?}: {e}", state.rng.word_pos),
-    })?;
-    // Dropout masks come from the backend's generator, which cannot be saved: reseed it per run.
-    device.seed(cfg.seed ^ (state.step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-
-    let mut log = RunLog::open(out_dir, true)?;
-    let weights_path = out_dir.join("vae.bin");
-    let started = Instant::now();
-    let elapsed_before = state.elapsed_s;
-    let mut clock = CheckpointClock::new(cfg.checkpoint_minutes);
-    let (mut sum, mut n_sum) = (LossValues::default(), 0usize);
-    let mut last_train = LossValues::default();
-    let mut last_val = None;
-
-    #[cfg(feature = "cli")]
-    let bar = progress_bar(cfg.max_steps, state.step);
-
-    while state.step < cfg.max_steps {
-        let lr = cfg.lr_at(state.step);
-        let data = sampler.batch(&mut rng, cfg.batch_size, normalizer);
-        let x = Tensor::from_data(TensorData::new(data, [cfg.batch_size, cfg.window, normalizer.dim()]), device);
-        let (m, v) = train_step(model, &mut optim, x, &mut rng, &cfg.loss, (lr, state.step))?;
-        model = m;
-        state.step += 1;
-        sum.add(&v);
-        n_sum += 1;
-        log.step();
-        #[cfg(feature = "cli")]
-        {
-            bar.set_position(state.step as u64);
-            bar.set_message(format!("loss {:.4} rec {:.4} kl {:.3}", v.total, v.recon, v.kl));
-        }
-        if state.step % cfg.log_every.max(1) == 0 || state.step == cfg.max_steps {
-            last_train = sum.scaled(1.0 / n_sum as f32);
-            log.train(serde_json::json!({"step": state.step, "lr": lr, "loss": last_train}))?;
-            (sum, n_sum) = (LossValues::default(), 0);
-        }
-        let done = state.step == cfg.max_steps;
-        let val_now = cfg.val_every > 0 && state.step % cfg.val_every == 0;
-        if (val_now || done) && !val_clips.is_empty() {
-            let stats = validate(&model.valid(), &val_clips, normalizer, &cfg.loss)?;
-            #[cfg(feature = "cli")]
-            bar.println(format!(
-                "step {}: validation MPJPE {:.2} mm, loss {:.4}",
-                state.step, stats.mpjpe_mm, stats.loss.total
-            ));
-            log.val(serde_json::json!({"step": state.step, "val": stats}))?;
-            if state.best_mpjpe_mm.is_none_or(|b| stats.mpjpe_mm < b) {
-                state.best_mpjpe_mm = Some(stats.mpjpe_mm);
-                model.valid().save_weights(&out_dir.join("vae_best.bin"))?;
-            }
-            last_val = Some(stats);
-        }
-        if done || clock.due() {
-            state.rng = RngState::of(&rng);
-            state.elapsed_s = elapsed_before + started.elapsed().as_secs_f64();
-            checkpoint::save(out_dir, &model, &optim, &state)?;
-            model.valid().save_weights(&weights_path)?;
-            clock.restart();
-        }
-    }
-    #[cfg(feature = "cli")]
-    bar.finish();
-    if !weights_path.exists() {
+    let mut task = VaeTask { cfg, sampler, val_clips, normalizer, last_val: None };
+    let (model, summary) = crate::training::run(&mut task, device, run)?;
+    let weights = out_dir.join("vae.bin");
+    if !weights.exists() {
         // Resumed a finished run: still leave a weights file.
-        model.valid().save_weights(&weights_path)?;
+        model.valid().save_weights(&weights)?;
     }
     Ok(TrainReport {
-        steps: state.step,
-        resumed_from,
-        last_train,
-        last_val,
-        best_mpjpe_mm: state.best_mpjpe_mm,
+        steps: summary.steps,
+        resumed_from: summary.resumed_from,
+        last_train: summary.last_train,
+        last_val: task.last_val,
+        best_mpjpe_mm: summary.best_val,
         skipped_train_clips: skipped_train,
         skipped_val_clips: skipped_val,
-        elapsed_s: elapsed_before + started.elapsed().as_secs_f64(),
-        weights: weights_path,
+        elapsed_s: summary.elapsed_s,
+        weights,
     })
-}
-
-#[cfg(feature = "cli")]
-fn progress_bar(total: usize, at: usize) -> indicatif::ProgressBar {
-    let bar = indicatif::ProgressBar::new(total as u64);
-    let style = indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {per_sec} {msg} [{elapsed}<{eta}]")
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
-    bar.set_style(style);
-    bar.set_position(at as u64);
-    bar.reset_eta();
-    bar
 }

@@ -7,11 +7,12 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::rngs::ChaCha8Rng;
 use rand::SeedableRng;
 
-use super::checkpoint::{self, RngState, TrainState};
-use super::train::{train_on, train_step, TrainConfig, WindowSampler};
+use super::train::{train_on, train_step, TrainConfig, VaeData, WindowSampler};
 use super::{LossWeights, Vae, VaeConfig};
 use crate::motion::normalize::Normalizer;
 use crate::motion::{Features, Layout};
+use crate::training::checkpoint::{self, RngState, RunState};
+use crate::training::Run;
 
 /// A synthetic but plausible 263-dim clip at 20 fps: a standing pose whose
 /// joints sway with slow sines, a steady forward walk, smooth 6D rotations,
@@ -114,18 +115,19 @@ fn checkpoint_resume_continues_exactly() {
     let (mut opt_b, mut rng_b) = (cfg.optimizer(), ChaCha8Rng::seed_from_u64(9));
     let b = run(start, &mut opt_b, &mut rng_b, 0..3);
     let dir = std::env::temp_dir().join(format!("salad-vae-ckpt-{}", std::process::id()));
-    let state = TrainState {
+    let state = RunState {
         step: 3,
         rng: RngState::of(&rng_b),
-        vae: cfg.vae.clone(),
+        model: serde_json::to_value(&cfg.vae).unwrap(),
         train_config: serde_json::Value::Null,
-        best_mpjpe_mm: None,
+        best_val: None,
         elapsed_s: 1.0,
     };
     checkpoint::save(&dir, &b, &opt_b, &state).unwrap();
     checkpoint::save(&dir, &b, &opt_b, &state).unwrap(); // overwriting works too
     drop((b, opt_b, rng_b));
-    let loaded = checkpoint::load(&dir, cfg.optimizer(), &dev).unwrap().expect("a checkpoint");
+    let loaded =
+        checkpoint::load(&dir, cfg.optimizer(), |_| Ok(Vae::new(&cfg.vae, &dev)?)).unwrap().expect("a checkpoint");
     assert_eq!(loaded.state.step, 3);
     let mut opt_b = loaded.optim;
     let mut rng_b = loaded.state.rng.restore().unwrap();
@@ -157,7 +159,8 @@ fn train_writes_checkpoints_logs_weights_and_resumes() {
     };
     let dir = std::env::temp_dir().join(format!("salad-vae-train-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
-    let report = train_on(&dev, &cfg, &train, &val, &norm, &dir, false).unwrap();
+    let data = VaeData { train: &train, val: &val, normalizer: &norm };
+    let report = train_on(&dev, &cfg, data, Run::new(&dir)).unwrap();
     assert_eq!((report.steps, report.resumed_from), (4, None));
     assert_eq!((report.skipped_train_clips, report.skipped_val_clips), (1, 1));
     let val_stats = report.last_val.unwrap();
@@ -177,7 +180,7 @@ fn train_writes_checkpoints_logs_weights_and_resumes() {
     Vae::load_weights(&report.weights, &Device::flex()).unwrap();
     // Resume to 6 steps.
     let cfg6 = TrainConfig { max_steps: 6, ..cfg.clone() };
-    let report = train_on(&dev, &cfg6, &train, &val, &norm, &dir, true).unwrap();
+    let report = train_on(&dev, &cfg6, data, Run::new(&dir).resume(true)).unwrap();
     assert_eq!((report.steps, report.resumed_from), (6, Some(4)));
     let log = std::fs::read_to_string(dir.join("log.jsonl")).unwrap();
     let rows: Vec<serde_json::Value> = log.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
@@ -187,25 +190,19 @@ fn train_writes_checkpoints_logs_weights_and_resumes() {
     // A mismatched architecture refuses to resume.
     let mut other = cfg6.clone();
     other.vae = VaeConfig { latent_dim: 16, ..cfg6.vae.clone() };
-    assert!(train_on(&dev, &other, &train, &val, &norm, &dir, true).unwrap_err().to_string().contains("differs"));
+    assert!(train_on(&dev, &other, data, Run::new(&dir).resume(true)).unwrap_err().to_string().contains("differs"));
     // Fine-tuning starts from the given weights: at lr 0 they come out unchanged
     // (a random start would not).
     let ft = dir.join("ft");
     let init = dir.join("vae.bin");
     let cfg_ft = TrainConfig { init: Some(init.clone()), lr: 0.0, max_steps: 2, val_every: 0, ..cfg.clone() };
-    let report = train_on(&dev, &cfg_ft, &train, &val, &norm, &ft, false).unwrap();
+    let report = train_on(&dev, &cfg_ft, data, Run::new(&ft)).unwrap();
     assert_eq!((report.steps, report.resumed_from), (2, None));
     assert_eq!(std::fs::read(ft.join("vae.bin")).unwrap(), std::fs::read(&init).unwrap());
     let bad = TrainConfig { vae: VaeConfig { latent_dim: 16, ..cfg.vae.clone() }, ..cfg_ft.clone() };
-    assert!(train_on(&dev, &bad, &train, &val, &norm, &dir.join("ft2"), false)
-        .unwrap_err()
-        .to_string()
-        .contains("differs"));
+    assert!(train_on(&dev, &bad, data, Run::new(dir.join("ft2"))).unwrap_err().to_string().contains("differs"));
     let missing = TrainConfig { init: Some(dir.join("nope.bin")), ..cfg_ft };
-    assert!(train_on(&dev, &missing, &train, &val, &norm, &dir.join("ft3"), false)
-        .unwrap_err()
-        .to_string()
-        .contains("nope.bin"));
+    assert!(train_on(&dev, &missing, data, Run::new(dir.join("ft3"))).unwrap_err().to_string().contains("nope.bin"));
     std::fs::remove_dir_all(&dir).ok();
 }
 

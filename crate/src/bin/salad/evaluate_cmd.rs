@@ -18,6 +18,7 @@ use salad::motion::normalize::Normalizer;
 use salad::motion::{lock_feet, recover_from_ric, Features};
 use salad::pipeline::{GenerateRequest, Salad};
 use salad::text::TextEncoder;
+use salad::training::{Progress, Run};
 use salad::HUMANML3D;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
@@ -37,6 +38,11 @@ pub struct TrainEvalArgs {
     pub batch: usize,
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    #[arg(long, default_value_t = 5.0)]
+    pub checkpoint_minutes: f64,
+    /// Continue from the run folder's last checkpoint.
+    #[arg(long)]
+    pub resume: bool,
 }
 
 /// Captions and their sentence embeddings, one row per distinct caption.
@@ -90,6 +96,7 @@ pub fn train_evaluator(a: TrainEvalArgs) -> Result<(), CliError> {
         steps: a.steps,
         batch_size: a.batch,
         seed: a.seed,
+        checkpoint_minutes: a.checkpoint_minutes,
         ..EvaluatorTrainConfig::new(EvaluatorConfig {
             text_dim: encoder.hidden_size(),
             ..EvaluatorConfig::new(classes.clone())
@@ -99,15 +106,8 @@ pub fn train_evaluator(a: TrainEvalArgs) -> Result<(), CliError> {
     let cfg_path = a.out.join("train_config.json");
     std::fs::write(&cfg_path, serde_json::to_vec_pretty(&cfg).unwrap()).map_err(io(&cfg_path))?;
     println!("training the evaluator ({} labels: {}) for {} steps", classes.len(), classes.join(", "), a.steps);
-    let bar = indicatif::ProgressBar::new(a.steps as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} [{elapsed}<{eta}] {per_sec} {msg}").unwrap(),
-    );
-    let best = train(&device.autodiff(), &cfg, &train_clips, &val_clips, &s.table, &a.out, |i, l| {
-        bar.set_position(i as u64);
-        bar.set_message(format!("loss {l:.3}"));
-    })?;
-    bar.finish();
+    let run = Run::new(&a.out).resume(a.resume).observer(Progress::new(a.steps));
+    let best = train(&device.autodiff(), &cfg, &train_clips, &val_clips, &s.table, run)?;
     println!(
         "best validation: R-precision top-1 {:.3}, top-3 {:.3}, label accuracy {:.3}",
         best.r_precision_top1, best.r_precision_top3, best.label_accuracy

@@ -4,7 +4,7 @@ use super::choices::{Backend, Preset, VaePreset};
 use crate::error::{io, CliError};
 use clap::Args;
 use salad::data::loader::load_split;
-use salad::training::TrainError;
+use salad::training::{Observer, Progress, Run, TrainError};
 use salad::vae::{TrainConfig, VaeConfig};
 use std::path::{Path, PathBuf};
 
@@ -95,8 +95,10 @@ pub fn vae(a: VaeArgs) -> Result<(), CliError> {
     let feats = |d: &salad::data::loader::Dataset| d.clips.iter().map(|c| c.features.clone()).collect::<Vec<_>>();
     println!("training the VAE on {} clips (val {}), {} steps", train.clips.len(), val.clips.len(), a.steps);
     let device = a.backend.device().autodiff();
-    let report =
-        salad::vae::train_on(&device, &cfg, &feats(&train), &feats(&val), &train.normalizer, &a.out, a.resume)?;
+    let (train_feats, val_feats) = (feats(&train), feats(&val));
+    let data = salad::vae::VaeData { train: &train_feats, val: &val_feats, normalizer: &train.normalizer };
+    let run = Run::new(&a.out).resume(a.resume).observer(Progress::new(a.steps));
+    let report = salad::vae::train_on(&device, &cfg, data, run)?;
     println!("{report:#?}");
     Ok(())
 }
@@ -167,7 +169,7 @@ const SAMPLE_PROMPTS: [&str; 3] =
 
 /// The progress bar, and sample motions from checkpoints.
 struct Samples<'a> {
-    bar: &'a indicatif::ProgressBar,
+    bar: Progress,
     dir: PathBuf,
     vae: &'a salad::vae::Vae,
     text: &'a salad::text::TextEncoder,
@@ -176,10 +178,17 @@ struct Samples<'a> {
     last: Option<usize>,
 }
 
-impl salad::denoiser::train::TrainObserver for Samples<'_> {
-    fn step(&mut self, step: usize, loss: f64) {
-        self.bar.set_position(step as u64);
-        self.bar.set_message(format!("loss {loss:.4}"));
+impl Observer<salad::denoiser::Denoiser> for Samples<'_> {
+    fn step(&mut self, step: usize, loss: f64, detail: &str) {
+        Observer::<()>::step(&mut self.bar, step, loss, detail);
+    }
+
+    fn validated(&mut self, step: usize, summary: &str) {
+        Observer::<()>::validated(&mut self.bar, step, summary);
+    }
+
+    fn finished(&mut self) {
+        Observer::<()>::finished(&mut self.bar);
     }
 
     fn checkpoint(&mut self, step: usize, model: &salad::denoiser::Denoiser) -> Result<(), TrainError> {
@@ -302,12 +311,8 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), CliError> {
     let cfg_path = a.out.join("train_config.json");
     std::fs::write(&cfg_path, serde_json::to_vec_pretty(&cfg).unwrap()).map_err(io(&cfg_path))?;
     println!("training the denoiser on {} clips (val {}), {} steps", train_lat.len(), val_lat.len(), a.steps);
-    let bar = indicatif::ProgressBar::new(a.steps as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} [{elapsed}<{eta}] {per_sec} {msg}").unwrap(),
-    );
-    let mut observer = Samples {
-        bar: &bar,
+    let observer = Samples {
+        bar: Progress::new(a.steps),
         dir: a.out.join("samples"),
         vae: &vae,
         text: &encoder,
@@ -315,8 +320,8 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), CliError> {
         every: a.sample_every,
         last: None,
     };
-    let last = train(&device.autodiff(), &cfg, &train_lat, &val_lat, &cache, &a.out, a.resume, &mut observer)?;
-    bar.finish();
+    let run = Run::new(&a.out).resume(a.resume).observer(observer);
+    let last = train(&device.autodiff(), &cfg, &train_lat, &val_lat, &cache, run)?;
     println!("final training loss {last:.4}");
     if let Some(dir) = &a.bundle {
         super::gen_cmd::bundle(super::gen_cmd::BundleArgs {

@@ -4,7 +4,7 @@
 //! ```text
 //! out_dir/checkpoint/model.bpk    parameters (burnpack record, with parameter ids)
 //! out_dir/checkpoint/optim.bpk    AdamW moments and step counts (keyed by those ids)
-//! out_dir/checkpoint/state.json   step, data RNG state, configs, best validation MPJPE
+//! out_dir/checkpoint/state.json   step, data RNG state, configs, best validation score
 //! ```
 //!
 //! A checkpoint is written to `checkpoint.tmp/` and swapped in by renames,
@@ -17,13 +17,12 @@ use std::path::{Path, PathBuf};
 use burn::module::Module;
 use burn::optim::ModuleOptimizer;
 use burn::store::ModuleRecord;
-use burn::tensor::{Bytes, Device};
+use burn::tensor::Bytes;
 use rand::rngs::ChaCha8Rng;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
-use super::{Vae, VaeConfig};
-use crate::training::{io, TrainError};
+use super::{io, TrainError};
 
 /// A ChaCha8 stream position, in JSON-safe form.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -51,14 +50,19 @@ impl RngState {
 
 /// The small part of a checkpoint.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct TrainState {
+pub struct RunState {
     /// Optimizer steps done.
     pub step: usize,
     pub rng: RngState,
-    pub vae: VaeConfig,
+    /// The model's architecture (its config as JSON): a resumed run must ask for the same.
+    #[serde(alias = "vae", alias = "denoiser")]
+    pub model: serde_json::Value,
     /// The training configuration of the run, as JSON (for the record).
+    #[serde(default)]
     pub train_config: serde_json::Value,
-    pub best_mpjpe_mm: Option<f64>,
+    /// The best validation score so far (lower is better).
+    #[serde(alias = "best_mpjpe_mm", default)]
+    pub best_val: Option<f64>,
     /// Training time so far, over the first run and every resume.
     pub elapsed_s: f64,
 }
@@ -68,7 +72,7 @@ fn dir(out_dir: &Path, name: &str) -> PathBuf {
 }
 
 /// Writes a checkpoint of `model`, `optim` and `state` into `out_dir`.
-pub fn save(out_dir: &Path, model: &Vae, optim: &ModuleOptimizer, state: &TrainState) -> Result<(), TrainError> {
+pub fn save<M: Module>(out_dir: &Path, model: &M, optim: &ModuleOptimizer, state: &RunState) -> Result<(), TrainError> {
     let (tmp, cur, old) = (dir(out_dir, "checkpoint.tmp"), dir(out_dir, "checkpoint"), dir(out_dir, "checkpoint.old"));
     let ckpt = |message: String| TrainError::Checkpoint { path: tmp.clone(), message };
     if tmp.exists() {
@@ -79,7 +83,7 @@ pub fn save(out_dir: &Path, model: &Vae, optim: &ModuleOptimizer, state: &TrainS
     fs::write(tmp.join("model.bpk"), &*model_bytes).map_err(io(&tmp))?;
     let optim_bytes = optim.into_bytes().map_err(|e| ckpt(format!("optimizer record: {e}")))?;
     fs::write(tmp.join("optim.bpk"), &*optim_bytes).map_err(io(&tmp))?;
-    let json = serde_json::to_vec_pretty(state).expect("a train state serialises");
+    let json = serde_json::to_vec_pretty(state).expect("a run state serialises");
     fs::write(tmp.join("state.json"), json).map_err(io(&tmp))?;
     if old.exists() {
         fs::remove_dir_all(&old).map_err(io(&old))?;
@@ -95,15 +99,21 @@ pub fn save(out_dir: &Path, model: &Vae, optim: &ModuleOptimizer, state: &TrainS
 }
 
 /// A loaded checkpoint.
-pub struct Loaded {
-    pub model: Vae,
+pub struct Loaded<M> {
+    pub model: M,
     pub optim: ModuleOptimizer,
-    pub state: TrainState,
+    pub state: RunState,
 }
 
-/// Reads the checkpoint in `out_dir` (if any) onto `device`; `optim` is a
-/// fresh optimizer of the right kind that receives the saved state.
-pub fn load(out_dir: &Path, optim: ModuleOptimizer, device: &Device) -> Result<Option<Loaded>, TrainError> {
+/// Reads the checkpoint in `out_dir`, if there is one: its state, then the
+/// parameters into the module `blank(state)` makes (of the state's
+/// architecture), and the saved moments into `optim`, a fresh optimizer of
+/// the right kind.
+pub fn load<M: Module>(
+    out_dir: &Path,
+    optim: ModuleOptimizer,
+    blank: impl FnOnce(&RunState) -> Result<M, TrainError>,
+) -> Result<Option<Loaded<M>>, TrainError> {
     let cur = dir(out_dir, "checkpoint");
     let old = dir(out_dir, "checkpoint.old");
     let d = if cur.join("state.json").exists() {
@@ -115,13 +125,11 @@ pub fn load(out_dir: &Path, optim: ModuleOptimizer, device: &Device) -> Result<O
     };
     let read = |name: &str| fs::read(d.join(name)).map_err(io(&d.join(name)));
     let ckpt = |message: String| TrainError::Checkpoint { path: d.clone(), message };
-    let state: TrainState =
+    let state: RunState =
         serde_json::from_slice(&read("state.json")?).map_err(|e| ckpt(format!("corrupt state: {e}")))?;
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(read("model.bpk")?))
         .map_err(|e| ckpt(format!("corrupt model record: {e}")))?;
-    let model = Vae::new(&state.vae, device)?
-        .try_load_record(record)
-        .map_err(|e| ckpt(format!("model record does not fit: {e}")))?;
+    let model = blank(&state)?.try_load_record(record).map_err(|e| ckpt(format!("model record does not fit: {e}")))?;
     let optim = optim
         .from_bytes(Bytes::from_bytes_vec(read("optim.bpk")?))
         .map_err(|e| ckpt(format!("corrupt optimizer record: {e}")))?;
