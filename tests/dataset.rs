@@ -207,3 +207,47 @@ fn every_action_family_has_real_clips_that_pass_its_checks() {
         }
     }
 }
+
+/// The committed synthetic tree is what its generator writes (`SALAD_WRITE_FIXTURES=1`
+/// rewrites it after a change to tests/common/mocap_tree.rs).
+#[test]
+fn fixture_tree_is_what_its_generator_writes() {
+    let dir = common::mocap_tree::dir();
+    if std::env::var_os("SALAD_WRITE_FIXTURES").is_some() {
+        common::mocap_tree::write(&dir);
+    }
+    for (rel, bytes) in common::mocap_tree::files() {
+        let on_disk = std::fs::read(dir.join(&rel)).unwrap_or_default();
+        assert!(on_disk == bytes, "{rel} differs from its generator: run with SALAD_WRITE_FIXTURES=1");
+    }
+}
+
+/// The whole builder on the synthetic tree: every source and rig, the short clip padded,
+/// KIT-ML sentences kept verbatim, mirrors, deterministic files, the loader reading back.
+#[test]
+fn builds_the_fixture_tree() {
+    let takes = all_clips(&common::mocap_tree::dir()).unwrap();
+    assert_eq!(takes.len(), 11, "{:?}", takes.iter().map(|t| &t.take).collect::<Vec<_>>());
+    let (a, b) = (tmp("tree-a"), tmp("tree-b"));
+    let sa = build(&takes, &a, CaptionParts::builtin(), |_, _, _| {}).unwrap();
+    build(&takes, &b, CaptionParts::builtin(), |_, _, _| {}).unwrap();
+    assert!(sa.errors.is_empty(), "{:?}", sa.errors);
+    assert_eq!(files(&a), files(&b), "same input, same files");
+    assert_eq!(sa.clips % 2, 0, "every clip has its mirror");
+    for (source, n) in [("bandai-namco", 4), ("cmu", 5), ("hdm05", 2)] {
+        assert!(sa.clips_per_source.get(source).is_some_and(|&k| k >= 2 * n), "{source}: {:?}", sa.clips_per_source);
+    }
+    assert_eq!(sa.padded, 2, "the 1.2 s squat and its mirror are padded");
+    assert!(sa.clips_per_label.contains_key("hdm05:kickRFront1Reps"), "{:?}", sa.clips_per_label.keys());
+    let d = load_split(&a, "all", 1).unwrap();
+    assert_eq!(d.clips.len(), sa.clips);
+    let kit = d.clips.iter().find(|c| c.name.contains("90_01") && !c.name.starts_with('M')).unwrap();
+    let captions: Vec<&str> = kit.captions.iter().map(|c| c.caption.as_str()).collect();
+    assert!(captions.iter().any(|c| c.eq_ignore_ascii_case("a person walks forward.")), "{captions:?}");
+    for c in &d.clips {
+        assert!(c.features.frames() >= 40 && c.features.data.iter().all(|v| v.is_finite()), "{}", c.name);
+    }
+    for d in [a, b] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}

@@ -176,7 +176,9 @@ fn fixture(name: &str) -> Vec<u8> {
 }
 
 /// BVH seeds, made once: the project's own export of a short motion (the rest pose
-/// sliding forward), and a real Bandai Namco file (gzip) when the shared data is here.
+/// sliding forward), the synthetic tree's Bandai Namco file (gzip, six channels a
+/// joint) and iClone file (as text), and a real Bandai Namco file when the shared
+/// data is here.
 fn bvh_seeds() -> &'static [Vec<u8>] {
     static SEEDS: std::sync::OnceLock<Vec<Vec<u8>>> = std::sync::OnceLock::new();
     SEEDS.get_or_init(make_bvh_seeds)
@@ -196,6 +198,10 @@ fn make_bvh_seeds() -> Vec<Vec<u8>> {
         })
         .collect();
     let mut seeds = vec![salad::bvh::write_bvh(&salad::HUMANML3D, &poses, 20.0).unwrap().into_bytes()];
+    let tree = common::mocap_tree::dir();
+    seeds.push(std::fs::read(tree.join("bandai-namco/dataset-1/data/dataset-1_walk_normal_001.bvh.gz")).unwrap());
+    let cc = std::fs::read(tree.join("cmu/iclone-bvh/92_01.bvh.gz")).unwrap();
+    seeds.push(salad::bvh::gunzip_if_compressed(&cc).unwrap().into_owned());
     if let Some(p) = shared_file("bandai-namco/dataset-1/data/dataset-1_bow_active_001.bvh.gz") {
         seeds.push(std::fs::read(p).unwrap());
     }

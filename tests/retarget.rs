@@ -98,6 +98,24 @@ fn cmu_asf_rigs() {
     check("cmu/bvh/75_17.bvh.gz", "cmu-asf-named", Some(60.0));
 }
 
+/// Every source rig on the repository's synthetic tree (`tests/fixtures/mocap-tree`, a
+/// made-up walk per rig): these checks run without the shared data too.
+#[test]
+fn every_rig_of_the_fixture_tree() {
+    let d = common::mocap_tree::dir();
+    for (path, rig, fps) in [
+        ("bandai-namco/dataset-1/data/dataset-1_walk_normal_001.bvh.gz", "bandai-namco", None),
+        ("cmu/bvh/90_01.bvh.gz", "cmu-motionbuilder", Some(30.0)),
+        ("cmu/bvh/90_02.bvh.gz", "cmu-asf", Some(30.0)),
+        ("cmu/bvh/90_03.bvh.gz", "cmu-asf-named", Some(30.0)),
+        ("cmu/iclone-bvh/92_01.bvh.gz", "cc-base", Some(30.0)),
+    ] {
+        check_motion(&salad::bvh::read_file(&d.join(path)).unwrap(), path, rig, fps);
+    }
+    let amc = read_files(&d.join("cmu/amc/91.asf"), &d.join("cmu/amc/91_01.amc.gz"), 30.0).unwrap();
+    check_motion(&amc, "cmu/amc/91_01.amc.gz", "vicon-asf-amc", Some(30.0));
+}
+
 #[test]
 fn unknown_rig_is_an_error() {
     let text = "HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n End Site\n {\n  OFFSET 0 1 0\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.1\n0 0 0\n";

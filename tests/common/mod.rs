@@ -6,6 +6,8 @@
 //! missing input fails the test, so CI cannot skip silently.
 #![allow(dead_code)]
 
+pub mod mocap_tree;
+
 use std::path::PathBuf;
 
 /// The shared data folder.
