@@ -497,7 +497,7 @@ fn inpainting_keeps_the_chosen_tokens_and_refuses_bad_keep_sets() {
     let e = e.to_string();
     assert!(e.contains("bad.bvh") && e.contains("line 3"), "{e}");
     let e = salad::data::convert::motion_file_features(&dir.join("walk.txt")).unwrap_err().to_string();
-    assert!(e.contains(".bvh or a .npy"), "{e}");
+    assert!(e.contains(".bvh (or .bvh.gz) or a .npy"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
     // Bad keep sets and a source of the wrong length are errors.
     let err = |keep: Keep, z| inpaint(keep, z).unwrap_err().to_string();
@@ -556,6 +556,44 @@ fn timelines_make_long_motions() {
 
 /// The geometric mirror reflects the joints, swaps the parts' attention, and
 /// is its own inverse; a motion without features is an error.
+/// DDIM inversion of a latent the model made (guidance 1, 20 steps) finds the noise it
+/// came from, and an edit from that noise regenerates the latent, far closer than an edit
+/// from other noise; a noise of the wrong shape is an error.
+#[test]
+fn inversion_finds_the_noise_and_regenerates_the_latent() {
+    let Some(_) = common::text_encoder() else { return };
+    let m = model();
+    let prompt = "a person walks forward";
+    let r = GenerateRequest { prompt: prompt.into(), frames: 40, steps: 20, guidance: 1.0, seed: 3 };
+    let z0 = m.run(m.start_generate(&r).unwrap(), &mut none()).unwrap().remove(0).z;
+    let noise = m.invert(z0.clone(), prompt, 20, &mut none()).unwrap();
+    let rms =
+        |a: &[f32], b: &[f32]| (a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f32>() / a.len() as f32).sqrt();
+    let seed_noise = salad::pipeline::initial_noise(3, 10, m.vae.config.latent_dim, &m.device());
+    let (found, want) = (values(noise.clone()), values(seed_noise));
+    let off = rms(&found, &want);
+    println!("inverted noise: rms {off:.4} from the seed's noise");
+    let edit = EditRequest {
+        source: r.clone(),
+        edit: Edit::WordSwap { target: prompt.into(), source_fraction: 0.2 },
+        self_attn_fraction: 0.2,
+    };
+    let regen = |noise| values(m.run(m.start_edit_from(&edit, noise).unwrap(), &mut none()).unwrap().remove(0).z);
+    let z = values(z0);
+    let (back, other) =
+        (rms(&regen(noise), &z), rms(&regen(salad::pipeline::initial_noise(99, 10, 32, &m.device())), &z));
+    println!("regenerated: rms {back:.4} from the latent (from other noise {other:.4})");
+    // Two independent noises lie sqrt(2) apart (rms); measured here: 0.13, and 0.12 against 1.29.
+    assert!(off < 0.2 * std::f32::consts::SQRT_2, "the inverted noise is {off} from the seed's");
+    assert!(back < 0.2 * other, "inversion regenerates at {back}, other noise at {other}");
+    let wrong = salad::pipeline::initial_noise(3, 12, 32, &m.device());
+    let e = m.start_edit_from(&edit, wrong).map(|_| ()).unwrap_err().to_string();
+    assert!(e.contains("noise"), "{e}");
+    let e =
+        m.start_invert(burn::tensor::Tensor::zeros([1, 10, 7, 5], &m.device()), prompt, 20).map(|_| ()).unwrap_err();
+    assert!(e.to_string().contains("latent"), "{e}");
+}
+
 #[test]
 fn reflecting_mirrors_the_joints_exactly() {
     let Some(_) = common::text_encoder() else { return };

@@ -116,6 +116,27 @@ fn every_rig_of_the_fixture_tree() {
     check_motion(&amc, "cmu/amc/91_01.amc.gz", "vicon-asf-amc", Some(30.0));
 }
 
+/// A BVH a user brings, as bytes (what the browser reads) or as a file: the same
+/// features; bad bytes are errors that name the file.
+#[test]
+fn a_users_bvh_bytes_become_features() {
+    use salad::data::convert::{bvh_bytes_features, motion_file_features};
+    let path = common::mocap_tree::dir().join("cmu/iclone-bvh/92_01.bvh.gz");
+    let f = bvh_bytes_features(&std::fs::read(&path).unwrap(), "92_01.bvh.gz").unwrap();
+    assert_eq!(f.dim, 263);
+    assert!((55..=60).contains(&f.frames()), "3 s at 20 fps: {} frames", f.frames());
+    assert_eq!(motion_file_features(&path).unwrap(), f);
+    let text = salad::bvh::gunzip_if_compressed(&std::fs::read(&path).unwrap()).unwrap().into_owned();
+    assert_eq!(bvh_bytes_features(&text, "92_01.bvh").unwrap(), f, "text or gzip alike");
+    let e = bvh_bytes_features(b"HIERARCHY\nROOT x\n{ nonsense", "bad.bvh").unwrap_err().to_string();
+    assert!(e.contains("bad.bvh") && e.contains("line"), "{e}");
+    let alien = "HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n End Site\n {\n  OFFSET 0 1 0\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.1\n0 0 0\n0 0 0\n";
+    let e = bvh_bytes_features(alien.as_bytes(), "alien.bvh").unwrap_err().to_string();
+    assert!(e.contains("alien.bvh") && e.contains("unknown skeleton"), "{e}");
+    let e = bvh_bytes_features(&[0x1f, 0x8b, 1, 2, 3], "broken.bvh.gz").unwrap_err().to_string();
+    assert!(e.contains("broken.bvh.gz") && e.contains("gzip"), "{e}");
+}
+
 #[test]
 fn unknown_rig_is_an_error() {
     let text = "HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n End Site\n {\n  OFFSET 0 1 0\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.1\n0 0 0\n";

@@ -1,5 +1,6 @@
 // The page: controls, the worker that runs the model, two three-d views played in sync,
-// the cross-attention heat map linked to the playhead, downloads and share links.
+// the cross-attention heat map linked to the playhead, a user's BVH as a source, long
+// motions from a timeline, downloads and share links.
 import init, { Renderer, toBvh, toGlb, toJson } from "./pkg/salad.js";
 import { WorkerGenerator } from "./pkg/worker-client.js";
 
@@ -49,6 +50,8 @@ function explain(e) {
   if (/corrupt|truncated|manifest/i.test(m)) return "The model files are damaged or do not belong together: " + m + ". Reload the page; if it persists, rebuild web/model.";
   if (/WebGL2/.test(m)) return "This browser cannot show the 3-D view: " + m;
   if (/unreachable|RuntimeError|memory/i.test(m)) return "The model crashed (" + m + "). Reload the page and try a shorter motion.";
+  // A message that begins with a file's name keeps its case.
+  if (/[./\\]/.test(m.split(/[\s:]/)[0])) return m + ".";
   return m.charAt(0).toUpperCase() + m.slice(1) + ".";
 }
 
@@ -170,6 +173,12 @@ function drawHeat(v) {
   const m = v.motion, c = v.heat;
   if (!m) return;
   const a = m.attention, w = a.words.length, P = a.parts.length, T = a.frames;
+  if (!w || !P || !T) {
+    // A user's capture, a long motion or a mirror: no words attended to.
+    c.getContext("2d").clearRect(0, 0, c.width, c.height);
+    c.setAttribute("aria-label", "No cross-attention map: this motion was not generated from one prompt");
+    return;
+  }
   const wi = Math.max(0, Math.min(w - 1, Number(v.word.value) || 0));
   const dpr = Math.min(window.devicePixelRatio || 1, 2);
   const W = Math.round(c.clientWidth * dpr), H = Math.round(c.clientHeight * dpr);
@@ -242,7 +251,7 @@ function request() {
 
 function setBusy(b) {
   state.busy = b;
-  $("generate").disabled = $("variations").disabled = b || !state.ready;
+  $("generate").disabled = $("variations").disabled = $("timelineBtn").disabled = b || !state.ready;
   $("editBtn").disabled = b || !state.ready || !state.source;
   $("cancel").disabled = !b;
 }
@@ -335,6 +344,10 @@ function pick(i) {
 // random seed is not drawn again; from a share link, the link's settings.
 async function edit() {
   if (state.busy) return;
+  const kind = $("editKind").value;
+  if (kind === "inpaint") return inpaint();
+  if (kind === "reflect") return reflect();
+  if (state.source && !state.shown) return editCapture();
   const r = { ...(state.shown || request()), edit: editSpec() };
   await task("Editing…", async () => {
     const res = await generator.edit(r, runOptions());
@@ -346,6 +359,133 @@ async function edit() {
     $("sourceTitle").textContent = "Source: " + r.prompt;
     $("editedTitle").textContent = "Edited: " + ({ word_swap: "word swap → " + r.edit.target, refine: "refined → " + r.edit.target, reweight: `“${r.edit.word}” × ${r.edit.scale}`, mirror: "mirrored " + r.edit.mode })[r.edit.kind];
     status("Edited (left: source, right: edit; same seed).");
+  });
+}
+
+// An attention edit of a motion not generated here (a BVH of the user's, a long
+// motion): the model finds its noise by DDIM inversion under the prompt box's text,
+// which should describe it, then edits from that noise.
+async function editCapture() {
+  const prompt = $("prompt").value.trim();
+  if (!prompt) return status("Describe the motion in the prompt box first (e.g. “a person walks forward”): the edit finds its noise under that description.", true);
+  const { m, cropped } = inpaintSource();
+  const r = { prompt, source: m, steps: Number($("steps").value), guidance: Number($("guidance").value), seed: Number($("seed").value), foot_lock: $("footLock").checked, edit: editSpec() };
+  await task("Inverting, then editing…", async () => {
+    const res = await generator.edit(r, runOptions());
+    showPicks(null);
+    show(res.source, res.edited);
+    $("sourceTitle").textContent = `Regenerated from its inverted noise: ${prompt}`;
+    $("editedTitle").textContent = "Edited: " + ({ word_swap: "word swap → " + r.edit.target, refine: "refined → " + r.edit.target, reweight: `“${r.edit.word}” × ${r.edit.scale}`, mirror: "mirrored " + r.edit.mode })[r.edit.kind];
+    status(`Edited the motion by DDIM inversion under “${prompt}” (left: the motion regenerated from its inverted noise, closer at lower guidance; right: the edit)${cropped ? "; its first 9.8 s" : ""}.`);
+  });
+}
+
+// The source of an inpainting: the motion on screen, its first 9.8 s (the model's
+// longest) when it is longer.
+function inpaintSource() {
+  const m = state.source, max = generator.limits.max_frames;
+  if (m.frames <= max) return { m, cropped: false };
+  const attention = { words: [], parts: [], frames: 0, data: new Float32Array(0) };
+  const crop = { fps: m.fps, frames: max, joints: m.joints.slice(0, max * 66), features: m.features.slice(0, max * 263), attention };
+  return { m: crop, cropped: true };
+}
+
+// The kept frames (seconds → frames at 20 fps) and parts of the form; an empty
+// range keeps no frames.
+function keepSpec(frames) {
+  const parts = [...document.querySelectorAll("#keepParts input:checked")].map((c) => c.value);
+  const [from, to] = [$("keepFrom").value, $("keepTo").value];
+  const keep = { parts, frames: [] };
+  if (from !== "" || to !== "") {
+    const a = Math.round(Number(from || 0) * 20), b = Math.round(Number(to === "" ? frames / 20 : to) * 20);
+    keep.frames.push([a, b]);
+  }
+  return keep;
+}
+
+// Keep parts and frames of the motion on screen and regenerate the rest under a prompt.
+async function inpaint() {
+  if (!state.source) return status("Generate a motion or open a BVH file first: inpainting keeps parts of it.", true);
+  const prompt = $("inpaintPrompt").value.trim();
+  if (!prompt) return status("Type a prompt for the parts to regenerate, e.g. “a person waves with both hands”.", true);
+  const { m, cropped } = inpaintSource();
+  const keep = keepSpec(m.frames);
+  const r = { prompt, source: m, keep, steps: Number($("steps").value), guidance: Number($("guidance").value), seed: Number($("seed").value), foot_lock: $("footLock").checked };
+  await task("Inpainting…", async () => {
+    const edited = await generator.inpaint(r, runOptions());
+    showPicks(null);
+    show(m, edited);
+    const what = [keep.parts.length ? keep.parts.join(", ") : "", keep.frames.length ? `${keep.frames[0][0] / 20}-${keep.frames[0][1] / 20} s` : ""].filter(Boolean).join(" and ");
+    $("editedTitle").textContent = `Kept ${what}; the rest: ${prompt}`;
+    status(`Inpainted (left: source, right: the kept ${what} with the rest regenerated)${cropped ? "; the source's first 9.8 s, the model's longest" : ""}.`);
+  });
+}
+
+async function reflect() {
+  if (!state.source) return status("Generate a motion or open a BVH file first.", true);
+  await task("Mirroring…", async () => {
+    const mirrored = await generator.reflect(state.source);
+    show(state.source, mirrored);
+    $("editedTitle").textContent = "Exact mirror (left and right swapped)";
+    status("Mirrored exactly (left: source, right: mirror).");
+  });
+}
+
+// The share link holds generations and their edits; other motions clear it.
+function clearUrl() {
+  const p = new URLSearchParams();
+  for (const k of ["backend", "cpu", "sw", "workers"]) if (params.has(k)) p.set(k, params.get(k));
+  history.replaceState(null, "", "?" + p.toString());
+}
+
+// A BVH file of the user's (picked or dropped) as the source: retargeted to the
+// 22 joints in the worker; an unreadable file is told and changes nothing.
+async function openBvh(file) {
+  if (state.busy || !state.ready) return status("Wait until the model has loaded (and any run has finished), then open the file again.", true);
+  await task(`Reading ${file.name}…`, async () => {
+    const motion = await generator.motionFromBvh(await file.arrayBuffer(), file.name);
+    showPicks(null);
+    state.shown = null;
+    clearUrl();
+    show(motion, null);
+    $("sourceTitle").textContent = `Your motion: ${file.name}`;
+    const long = motion.frames > generator.limits.max_frames ? "; inpainting uses its first 9.8 s" : "";
+    status(`Opened ${file.name}: ${(motion.frames / 20).toFixed(1)} s at 20 fps${long}. Keep and regenerate parts of it, mirror it, or describe it in the prompt box for the other edits.`);
+    $("editKind").value = "inpaint";
+    $("editKind").onchange();
+  });
+}
+
+// "prompt | seconds" a line → back-to-back segments.
+function timelineSegments() {
+  const segments = [];
+  let t = 0;
+  for (const [i, line] of $("timeline").value.split("\n").entries()) {
+    if (!line.trim()) continue;
+    const [prompt, secs] = line.split("|").map((s) => s.trim());
+    const d = Number(secs);
+    if (!prompt || !(d > 0)) throw new Error(`line ${i + 1} of the timeline is not “prompt | seconds”: “${line.trim()}”`);
+    segments.push({ prompt, start: t, end: t + d });
+    t += d;
+  }
+  if (!segments.length) throw new Error("the timeline is empty: write “a person walks | 6”, one prompt a line");
+  return segments;
+}
+
+async function longMotion() {
+  if (state.busy) return;
+  let segments;
+  try { segments = timelineSegments(); } catch (e) { return status(explain(e), true); }
+  const t0 = performance.now();
+  const r = { segments, steps: Number($("steps").value), guidance: Number($("guidance").value), seed: Number($("seed").value), foot_lock: $("footLock").checked };
+  await task("Starting…", async () => {
+    const motion = await generator.timeline(r, runOptions());
+    showPicks(null);
+    state.shown = null;
+    clearUrl();
+    show(motion, null);
+    $("sourceTitle").textContent = segments.map((s) => s.prompt).join(" → ");
+    status(`Generated a ${(motion.frames / 20).toFixed(1)} s long motion of ${segments.length} prompts in ${((performance.now() - t0) / 1000).toFixed(1)} s.`);
   });
 }
 
@@ -381,6 +521,17 @@ function guard(f) { try { f(); } catch (e) { status(explain(e), true); } }
 $("generate").onclick = generate;
 $("variations").onclick = variations;
 $("editBtn").onclick = edit;
+$("timelineBtn").onclick = longMotion;
+$("bvhFile").onchange = () => { const f = $("bvhFile").files[0]; if (f) openBvh(f); $("bvhFile").value = ""; };
+// A BVH dropped on the views opens as the source.
+$("views").addEventListener("dragover", (e) => { e.preventDefault(); $("views").classList.add("dragover"); });
+$("views").addEventListener("dragleave", () => $("views").classList.remove("dragover"));
+$("views").addEventListener("drop", (e) => {
+  e.preventDefault();
+  $("views").classList.remove("dragover");
+  const f = e.dataTransfer && e.dataTransfer.files[0];
+  if (f) openBvh(f);
+});
 $("cancel").onclick = () => state.abort && state.abort.abort();
 $("play").onclick = () => {
   state.playing = !state.playing;

@@ -363,3 +363,100 @@ test("share links with bad parameters are explained, and the page stays usable",
     await server.close();
   }
 });
+
+// Beyond the paper's edits, as a user does them: open a capture of their own (a BVH of the
+// iClone rig from the repository's synthetic tree), keep its legs and regenerate the rest,
+// mirror it exactly, and generate a long motion from a timeline; an unreadable file, an
+// attention edit of a capture and a bad timeline line are told, and the page generates after.
+test("a user's BVH, keep-and-regenerate, the exact mirror and a long motion", { timeout: 600_000 }, async (t) => {
+  const server = await serveWeb();
+  const browser = await launch(["--disable-gpu"]);
+  const errors = [];
+  try {
+    const page = await browser.newPage({ viewport: { width: 1280, height: 900 }, acceptDownloads: true });
+    page.on("pageerror", (e) => errors.push(e.message));
+    await page.goto(server.url + "?steps=2&seconds=2&seed=5&sw=0");
+    await ready(page);
+    const bvh = join(root, "tests/fixtures/mocap-tree/cmu/iclone-bvh/92_01.bvh.gz");
+
+    await t.test("an unreadable file is told and changes nothing", async () => {
+      await page.setInputFiles("#bvhFile", { name: "broken.bvh", mimeType: "text/plain", buffer: Buffer.from("HIERARCHY\nROOT x\n{ nonsense") });
+      await statusIs(page, /broken\.bvh/);
+      assert.equal(await page.getAttribute("#status", "class"), "error");
+      assert.match(await page.textContent("#status"), /broken\.bvh.*line/);
+      assert.ok(await page.isDisabled("#dlBvh"), "no motion was shown");
+    });
+
+    await t.test("a BVH opens as the source and exports again", async () => {
+      await page.setInputFiles("#bvhFile", bvh);
+      await statusIs(page, /^Opened 92_01/);
+      assert.ok(await page.isEnabled("#editBtn"));
+      assert.match(await page.textContent("#status"), /^Opened 92_01\.bvh\.gz: [23]\.\d s at 20 fps/);
+      assert.match(await page.textContent("#sourceTitle"), /Your motion: 92_01/);
+      assert.equal(await page.inputValue("#editKind"), "inpaint");
+      const back = parseBvh(await downloadText(page, "#dlBvh"));
+      assert.equal(back.joints, 22);
+      assert.ok(back.frames >= 55 && back.frames <= 60, `${back.frames} frames`);
+      assert.doesNotMatch(page.url(), /prompt=/, "the share link does not claim a prompt");
+    });
+
+    await t.test("an attention edit of a capture, by DDIM inversion under the prompt box", async () => {
+      await page.fill("#prompt", "");
+      await page.selectOption("#editKind", "mirror");
+      await page.click("#editBtn");
+      await statusIs(page, /Describe the motion/);
+      assert.equal(await page.getAttribute("#status", "class"), "error");
+      await page.fill("#prompt", "a person walks forward");
+      await page.selectOption("#mirrorMode", "all");
+      await page.click("#editBtn");
+      await statusIs(page, /^Edited the motion by DDIM inversion/);
+      assert.match(await page.textContent("#editedTitle"), /mirrored all/);
+      const src = JSON.parse(await downloadText(page, "#dlJson"));
+      assert.ok(Math.abs(src.frames - 56) <= 4, `the capture's length: ${src.frames} frames`);
+    });
+
+    await t.test("keep the legs and regenerate the rest", async () => {
+      await page.selectOption("#editKind", "inpaint");
+      await page.fill("#inpaintPrompt", "a person waves with both hands");
+      await page.click("#editBtn");
+      await statusIs(page, /^Inpainted/);
+      assert.match(await page.textContent("#status"), /^Inpainted .*root, left_leg, right_leg/);
+      const src = JSON.parse(await downloadText(page, "#dlJson"));
+      const out = JSON.parse(await downloadText(page, "#dlEditJson"));
+      assert.equal(out.frames, Math.floor(src.frames / 4) * 4);
+      // An empty keep set is an error of the model, in words.
+      for (const box of await page.locator("#keepParts input").all()) await box.uncheck();
+      await page.click("#editBtn");
+      await statusIs(page, /keep/i);
+      assert.equal(await page.getAttribute("#status", "class"), "error");
+    });
+
+    await t.test("the exact mirror", async () => {
+      await page.selectOption("#editKind", "reflect");
+      await page.click("#editBtn");
+      await statusIs(page, /^Mirrored exactly/);
+      const src = JSON.parse(await downloadText(page, "#dlJson"));
+      const out = JSON.parse(await downloadText(page, "#dlEditJson"));
+      // Left and right swap: the mirror's left wrist (20) is the source's right wrist (21), x negated.
+      const [a, b] = [src.joints[10][21], out.joints[10][20]];
+      assert.ok(Math.abs(a[0] + b[0]) < 1e-3 && Math.abs(a[1] - b[1]) < 1e-3, `${a} vs ${b}`);
+    });
+
+    await t.test("a long motion from a timeline", async () => {
+      await page.fill("#timeline", "a person walks | 2\nno seconds here");
+      await page.click("#timelineBtn");
+      await statusIs(page, /line 2 of the timeline/);
+      await page.fill("#timeline", "a person walks forward | 2\n\na person turns around | 2.4");
+      await page.click("#timelineBtn");
+      await statusIs(page, /^Generated a [\d.]+ s long motion/);
+      assert.match(await page.textContent("#status"), /^Generated a 4\.4 s long motion of 2 prompts/);
+      assert.match(await page.textContent("#sourceTitle"), /walks forward → a person turns around/);
+      await page.click("#generate");
+      await statusIs(page, /^Generated [\d.]+ s of motion/);
+    });
+    assert.deepEqual(errors, [], "no uncaught errors");
+  } finally {
+    await browser.close();
+    await server.close();
+  }
+});

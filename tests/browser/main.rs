@@ -14,7 +14,7 @@
 
 use js_sys::{Array, Float32Array, Function, Object, Reflect, Uint8Array, JSON};
 use salad::wasm::generator::Generator;
-use salad::wasm::motion_js::{to_bvh, to_json, to_npy};
+use salad::wasm::motion_js::{motion_from_bvh, to_bvh, to_json, to_npy};
 use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
 use wasm_bindgen_futures::JsFuture;
@@ -241,6 +241,26 @@ async fn bad_arguments_are_errors_and_the_generator_survives() {
     }
     assert!(message(&run(g.edit(js(r#"{"prompt":"a person walks","frames":40}"#), None)).await.unwrap_err())
         .contains("edit"));
+    // A motion to edit instead of frames (DDIM inversion): not both, and one with features.
+    let walk = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":1}"#), None)).await.unwrap();
+    let capture = motion_from_bvh(&JsValue::from(to_bvh(&walk).unwrap()), Some("walk.bvh".into())).unwrap();
+    let with = |body: &str, source: &JsValue| {
+        let r = js(body);
+        Reflect::set(&r, &"source".into(), source).unwrap();
+        r
+    };
+    let both =
+        with(r#"{"prompt":"a person walks","frames":40,"steps":2,"edit":{"kind":"mirror","mode":"all"}}"#, &capture);
+    assert!(message(&run(g.edit(both, None)).await.unwrap_err()).contains("not both"));
+    let bare = with(r#"{"prompt":"a person walks","steps":2,"edit":{"kind":"mirror","mode":"all"}}"#, &js("{}"));
+    assert!(message(&run(g.edit(bare, None)).await.unwrap_err()).contains("edit's source"));
+    let short = with(r#"{"prompt":"a person walks","steps":2,"edit":{"kind":"mirror","mode":"all"}}"#, &capture);
+    let e = message(&run(g.edit(short, None)).await.unwrap_err());
+    assert!(e.contains("an edit takes 40 to 196"), "a 39-frame capture: {e}");
+    assert!(message(&motion_from_bvh(&JsValue::from(1), None).unwrap_err()).contains("bytes"));
+    let e =
+        message(&motion_from_bvh(&JsValue::from("HIERARCHY\nROOT x\n{ nonsense"), Some("bad.bvh".into())).unwrap_err());
+    assert!(e.contains("bad.bvh") && e.contains("line 3"), "{e}");
     // Cancel through the callback, then through cancel().
     let stop = Closure::<dyn FnMut(u32, u32) -> bool>::new(|done: u32, _t: u32| done < 2);
     let e = run(g.generate(js(r#"{"prompt":"a person walks","frames":40,"steps":5}"#), Some(stop.as_ref().clone())))

@@ -2,7 +2,7 @@
 // with `tsc --noEmit --strict` against the package's own .d.ts: the types are what the
 // package exports, and a change to either that breaks a user's code fails the test.
 import {
-  Generator, Renderer, toBvh, toGlb, toJson, toNpy,
+  Generator, Renderer, motionFromBvh, toBvh, toGlb, toJson, toNpy,
   type EditRequest, type EditResult, type GenerateRequest, type GeneratorOptions, type InpaintRequest,
   type Limits, type LoadProgress, type Motion, type RunOptions, type TimelineRequest,
 } from "salad-web";
@@ -36,6 +36,10 @@ export async function everyCall(files: Map<string, Uint8Array>, canvas: HTMLCanv
   const timeline: TimelineRequest = { segments: [{ prompt: "a person walks", start: 0, end: 6 }, { prompt: "a person sits", start: 6, end: 10 }], seed: 2 };
   const long: Motion = await g.timeline(timeline, { onProgress: () => true });
   const mirrored: Motion = g.reflect(motion);
+  const capture: Motion = motionFromBvh(toBvh(motion), "walk.bvh");
+  const fromBytes: Motion = motionFromBvh(new Uint8Array(8));
+  await g.inpaint({ prompt: "a person waves", source: capture, keep: { parts: ["lower"] } });
+  const real: EditResult = await g.edit({ prompt: "a person walks", source: capture, steps: 20, edit: { kind: "mirror", mode: "all" } });
   g.cancel();
 
   const joints: Float32Array = motion.joints;
@@ -61,11 +65,12 @@ export async function everyCall(files: Map<string, Uint8Array>, canvas: HTMLCanv
   const wi: Motion = await w.inpaint(inpaint);
   const wt: Motion = await w.timeline(timeline);
   const wr: Motion = await w.reflect(wm);
+  const wbvh: Motion = await w.motionFromBvh(new ArrayBuffer(8), "x.bvh");
   const ww: string[] = await w.words("a person waves");
   const wb: string = w.backend + w.backendReason + w.limits.max_frames;
   w.cancel();
   w.terminate();
   const wc: boolean = await WorkerGenerator.clearCache();
-  console.log(four.length, wfour.length, we.edited.frames, wi.frames, wt.frames, wr.frames, ww.length, wb, wc);
+  console.log(real.edited.frames, fromBytes.frames, wbvh.frames, four.length, wfour.length, we.edited.frames, wi.frames, wt.frames, wr.frames, ww.length, wb, wc);
   return [backend, String(cleared), ...words, bvh, json, String(glb.length + npy.length + joints.length + heat), String(aborted)];
 }

@@ -25,6 +25,7 @@ export declare class WorkerGenerator {
   words(prompt: string): Promise<string[]>;
   workers(): Promise<1 | 2>;
   reflect(motion: Motion): Promise<Motion>;
+  motionFromBvh(file: Uint8Array | ArrayBuffer | string, name?: string): Promise<Motion>;
   cancel(): void;
   terminate(): void;
 }

@@ -6,7 +6,7 @@
 //   const motion = await g.generate({ prompt, frames: 120 }, { onProgress, signal });
 //
 // Differences from Generator, all from the thread boundary: words() and reflect()
-// return promises; a progress callback's return value cannot cancel (use an
+// return promises, motionFromBvh() is a method here (a function of salad-web there); a progress callback's return value cannot cancel (use an
 // AbortSignal or cancel()); results arrive as copies the worker gave up.
 
 export class WorkerGenerator {
@@ -87,6 +87,8 @@ export class WorkerGenerator {
   /** How many workers compute a generation: 2 once the second one has loaded its model (CPU backend, 2+ cores), else 1. */
   workers() { return this.#call({ type: "workers" }); }
   reflect(motion) { return this.#call({ type: "reflect", args: [motion] }); }
+  /** A BVH file (bytes or text, any rig the dataset builder reads) as a motion, read in the worker. */
+  motionFromBvh(file, name) { return this.#call({ type: "motionFromBvh", args: [file, name] }); }
   /** Stops the running generate/edit/inpaint/timeline after its current step (AbortError). */
   cancel() { this.#worker.postMessage({ type: "cancel" }); }
   /** Ends the worker; calls in flight reject. */

@@ -2,10 +2,10 @@
 // the messages of WorkerGenerator (worker-client.js), so the page's thread never
 // runs the model. Messages in: { id, type: "load", base, options } | { id, type:
 // "generate" | "generateBatch" | "edit" | "inpaint" | "timeline", args: [request], progress } |
-// { id, type: "words" | "reflect" | "unconditional", args } | { id, type: "workers" } |
+// { id, type: "words" | "reflect" | "unconditional" | "motionFromBvh", args } | { id, type: "workers" } |
 // { type: "abort", target } | { type: "cancel" } | { id, type: "clearCache" }. Out: { id, type: "progress", done, total } |
 // { id, type: "load-progress", progress } | { id, type: "result", value } | { id, type: "error", name, message }.
-import init, { Generator } from "./salad.js";
+import init, { Generator, motionFromBvh } from "./salad.js";
 const ready = init();
 
 let generator = null;
@@ -85,6 +85,10 @@ self.onmessage = async ({ data: m }) => {
       }
       else if (wanted && !helperLoading) helperLoading = startHelper(m.base, options);
       return reply({ type: "result", value: { backend: generator.backend, backendReason: generator.backendReason, limits: generator.limits } });
+    }
+    if (m.type === "motionFromBvh") {
+      const v = motionFromBvh(...m.args);
+      return reply({ type: "result", value: v }, transfers(v));
     }
     if (!generator) throw new Error("the model is not loaded yet");
     if (m.type === "unconditional") {

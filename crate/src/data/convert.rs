@@ -19,15 +19,27 @@ pub fn convert_clip(clip: &SourceClip) -> Result<Vec<Pose>, DataError> {
             clip.fps.ok_or_else(|| DataError::invalid(&clip.path, "an AMC motion needs its frame rate"))?,
         )?,
     };
-    let rig_error = |source| DataError::Rig { path: clip.path.clone(), source };
-    let rig = detect_rig(&m).map_err(rig_error)?;
-    let fps = clip.fps.unwrap_or(1.0 / m.frame_time);
-    let mut joints = rig.map(&m).map_err(rig_error)?;
+    convert_motion(&m, &clip.path, clip.fps, clip.trim_end)
+}
+
+/// A read motion (`path` names it in errors) mapped onto the 22 joints, its
+/// leading rest frames and `trim_end` seconds dropped, resampled from `fps`
+/// (None: the file's frame time) to 20 fps.
+fn convert_motion(
+    m: &crate::bvh::BvhMotion,
+    path: &std::path::Path,
+    fps: Option<f64>,
+    trim_end: f64,
+) -> Result<Vec<Pose>, DataError> {
+    let rig_error = |source| DataError::Rig { path: path.to_path_buf(), source };
+    let rig = detect_rig(m).map_err(rig_error)?;
+    let fps = fps.unwrap_or(1.0 / m.frame_time);
+    let mut joints = rig.map(m).map_err(rig_error)?;
     joints.drain(..leading_rest_frames(&joints));
-    let cut = (clip.trim_end * fps).round() as usize;
+    let cut = (trim_end * fps).round() as usize;
     joints.truncate(joints.len().saturating_sub(cut));
     if joints.iter().flatten().flatten().any(|v| !v.is_finite()) {
-        return Err(DataError::invalid(&clip.path, "positions contain NaN"));
+        return Err(DataError::invalid(path, "positions contain NaN"));
     }
     Ok(resample(&joints, fps, FPS))
 }
@@ -35,22 +47,36 @@ pub fn convert_clip(clip: &SourceClip) -> Result<Vec<Pose>, DataError> {
 /// HumanML3D joints at 20 fps of a BVH file a user brings, of any rig the
 /// dataset builder reads (not canonicalised).
 pub fn user_bvh_joints(path: &std::path::Path) -> Result<Vec<Pose>, DataError> {
-    convert_clip(&SourceClip {
-        take: path.display().to_string(),
-        path: path.to_path_buf(),
-        asf: None,
-        fps: None,
-        label: super::sources::ClipLabel::Cmu { description: String::new(), sentences: vec![] },
-        trim_end: 0.0,
-    })
+    convert_motion(&crate::bvh::read_file(path)?, path, None, 0.0)
+}
+
+/// HumanML3D features (RAW, 263 channels) of a BVH file's bytes (plain or
+/// gzip, any rig the dataset builder reads; `name` names it in errors):
+/// retargeted, resampled to 20 fps, canonicalised. What the browser reads.
+pub fn bvh_bytes_features(bytes: &[u8], name: &str) -> Result<crate::motion::Features, DataError> {
+    let path = std::path::Path::new(name);
+    let m = crate::bvh::read_bytes(bytes)
+        .map_err(|source| crate::bvh::BvhError::InFile { path: path.into(), source: Box::new(source) })?;
+    features_of(&convert_motion(&m, path, None, 0.0)?, path)
+}
+
+fn features_of(joints: &[Pose], path: &std::path::Path) -> Result<crate::motion::Features, DataError> {
+    if joints.len() < 2 {
+        return Err(DataError::invalid(path, format!("{} frame(s) at 20 fps: too short a motion", joints.len())));
+    }
+    let (features, _) =
+        crate::motion::features::process_file(&crate::HUMANML3D, joints, crate::motion::features::FEET_THRESHOLD)
+            .map_err(|source| DataError::Motion { path: path.into(), source })?;
+    Ok(features)
 }
 
 /// HumanML3D features (RAW, 263 channels) of a motion file a user brings: a BVH
 /// of any rig the dataset builder reads (retargeted, resampled to 20 fps,
 /// canonicalised), or a `.npy` of features as `salad generate` writes them.
 pub fn motion_file_features(path: &std::path::Path) -> Result<crate::motion::Features, DataError> {
-    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_lowercase);
-    match ext.as_deref() {
+    let name = path.file_name().and_then(|e| e.to_str()).unwrap_or("").to_lowercase();
+    let ext = if name.ends_with(".bvh.gz") { Some("bvh") } else { name.rsplit_once('.').map(|(_, e)| e) };
+    match ext {
         Some("npy") => {
             let a = super::npy::read(path)?;
             match a.shape[..] {
@@ -58,17 +84,10 @@ pub fn motion_file_features(path: &std::path::Path) -> Result<crate::motion::Fea
                 _ => Err(DataError::invalid(path, format!("features must be frames × 263, got {:?}", a.shape))),
             }
         }
-        Some("bvh") => {
-            let joints = user_bvh_joints(path)?;
-            let (features, _) = crate::motion::features::process_file(
-                &crate::HUMANML3D,
-                &joints,
-                crate::motion::features::FEET_THRESHOLD,
-            )
-            .map_err(|source| DataError::Motion { path: path.into(), source })?;
-            Ok(features)
+        Some("bvh") => features_of(&user_bvh_joints(path)?, path),
+        _ => {
+            Err(DataError::invalid(path, "a source motion must be a .bvh (or .bvh.gz) or a .npy of HumanML3D features"))
         }
-        _ => Err(DataError::invalid(path, "a source motion must be a .bvh or a .npy of HumanML3D features")),
     }
 }
 

@@ -93,6 +93,22 @@ impl Salad {
     /// A checked edit request as a job: both prompts encoded, one noise.
     pub fn start_edit(&self, r: &EditRequest) -> Result<EditJob, SaladError> {
         let g = &r.source;
+        let noise = initial_noise(g.seed, g.frames / 4, self.vae.config.latent_dim, &self.device());
+        self.start_edit_from(r, noise)
+    }
+
+    /// [`Salad::start_edit`] from a given noise `[1, frames / 4, 7, C]` instead
+    /// of the seed's: the inverted noise of a real motion ([`Salad::invert`]),
+    /// whose source branch then regenerates that motion.
+    pub fn start_edit_from(&self, r: &EditRequest, noise: Tensor<4>) -> Result<EditJob, SaladError> {
+        let g = &r.source;
+        let want = [1, g.frames / 4, 7, self.vae.config.latent_dim];
+        if noise.dims() != want {
+            return Err(SaladError::Argument(format!(
+                "the edit's noise is {:?}, its request needs {want:?}",
+                noise.dims()
+            )));
+        }
         self.check(g)?;
         if !(0.0..=1.0).contains(&r.self_attn_fraction) {
             return Err(SaladError::Argument(format!(
@@ -110,7 +126,6 @@ impl Salad {
         let mut prompts = vec![uncond; n];
         prompts.extend([src.clone(), tgt.clone(), tgt.clone()].into_iter().take(n));
         let cond = self.conditioning(prompts, vec![t; 2 * n])?;
-        let noise = initial_noise(g.seed, t, self.vae.config.latent_dim, &self.device());
         Ok(EditJob { ddim, cond, guidance: g.guidance, zs: noise.clone(), ze: noise, ctrl, src, tgt, next: 0 })
     }
 

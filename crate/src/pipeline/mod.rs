@@ -4,12 +4,14 @@
 pub mod bundle;
 mod edit;
 pub mod inpaint;
+mod invert;
 pub mod request;
 mod sample;
 pub mod timeline;
 
 pub use edit::{word_tokens, EditJob};
 pub use inpaint::{InpaintJob, InpaintRequest, Keep};
+pub use invert::InvertJob;
 pub use request::{
     AttentionMap, Edit, EditRequest, GenerateRequest, Limits, Motion, DEFAULT_GUIDANCE, DEFAULT_SOURCE_FRACTION,
 };

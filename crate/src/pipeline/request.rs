@@ -104,6 +104,14 @@ pub struct Motion {
 }
 
 impl Motion {
+    /// A motion of RAW features at 20 fps (a user's capture): its joints
+    /// recovered from them, no attention maps.
+    pub fn from_features(f: &crate::motion::Features) -> Motion {
+        let joints = crate::motion::recover_from_ric(f, 22).iter().flatten().flatten().map(|&v| v as f32).collect();
+        let attention = AttentionMap { words: vec![], parts: vec![], frames: 0, data: vec![] };
+        Motion { fps: 20.0, frames: f.frames(), joints, features: f.data.clone(), attention }
+    }
+
     pub fn poses(&self) -> Vec<Vec<[f64; 3]>> {
         self.joints.chunks(66).map(|f| f.chunks(3).map(|c| [c[0] as f64, c[1] as f64, c[2] as f64]).collect()).collect()
     }

@@ -17,7 +17,9 @@ use super::generator::{
 use super::js_error;
 use super::motion_js::{motion_from_js, motion_to_js};
 use crate::motion::Features;
-use crate::pipeline::{GenerateRequest, InpaintRequest, Job, Keep, Salad, SaladError, Segment, TimelineRequest};
+use crate::pipeline::{
+    GenerateRequest, InpaintRequest, Job, Keep, Motion, Salad, SaladError, Segment, TimelineRequest,
+};
 use serde::Deserialize;
 use std::rc::Rc;
 use wasm_bindgen::prelude::*;
@@ -50,6 +52,21 @@ struct JsTimeline {
     #[serde(default)]
     seed: u64,
     foot_lock: Option<bool>,
+}
+
+/// The features of a source motion (`what` names the call in errors), cropped to
+/// a multiple of 4 frames (the VAE's time step).
+pub(super) fn source_features(m: &Motion, s: &Salad, what: &str) -> Result<Features, JsValue> {
+    let dim = s.normalizer.dim();
+    if m.features.len() != m.frames * dim {
+        return Err(js_error(format!(
+            "{what}'s source needs its features ({} × {dim} values), got {}",
+            m.frames,
+            m.features.len()
+        )));
+    }
+    let frames = m.frames / 4 * 4;
+    Ok(Features { dim, data: m.features[..frames * dim].to_vec() })
 }
 
 /// One motion from a job: the generator marked busy, progress after every step.
@@ -86,17 +103,8 @@ impl Generator {
                 .map_err(|e| js_error(format!("inpaint's source: {}", super::generator::describe(&e))))?;
             let allowed = ["prompt", "source", "keep", "steps", "guidance", "seed", "foot_lock"];
             let r: JsInpaint = parse_fields(request, "inpaint", &allowed)?;
-            let s = &inner.salad;
-            let dim = s.normalizer.dim();
-            if source.features.len() != source.frames * dim {
-                return Err(js_error(format!(
-                    "inpaint's source needs its features ({} × {dim} values), got {}",
-                    source.frames,
-                    source.features.len()
-                )));
-            }
-            let frames = source.frames / 4 * 4;
-            let features = Features { dim, data: source.features[..frames * dim].to_vec() };
+            let features = source_features(&source, &inner.salad, "inpaint")?;
+            let frames = features.frames();
             let generate =
                 GenerateRequest { prompt: r.prompt, frames, steps: r.steps, guidance: r.guidance, seed: r.seed };
             let req = InpaintRequest { generate, keep: r.keep };

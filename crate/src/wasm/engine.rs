@@ -124,6 +124,35 @@ pub async fn generate(
     Ok(out)
 }
 
+/// The edit of a real motion's latent `z0`: DDIM inversion under the request's
+/// prompt, then the edit from the inverted noise; progress counts both passes.
+pub async fn edit_inverted(
+    s: &Salad,
+    r: &EditRequest,
+    z0: Tensor<4>,
+    foot_lock: bool,
+    ticker: &mut impl Ticker,
+) -> Result<(Motion, Motion), SaladError> {
+    let n = r.source.steps;
+    let mut inv = s.start_invert(z0, &r.source.prompt, n)?;
+    while inv.done() < inv.total() {
+        inv.step(s);
+        ticker.tick(inv.done(), 2 * n).await?;
+    }
+    let noise = inv.latents().into_iter().next().expect("the inverted noise").z;
+    let mut job = s.start_edit_from(r, noise)?;
+    while job.done() < job.total() {
+        job.step(s);
+        ticker.tick(n + job.done(), 2 * n).await?;
+    }
+    let mut out = Vec::new();
+    for l in job.latents() {
+        out.push(finish(s, l, foot_lock).await?);
+    }
+    let mut out = out.into_iter();
+    Ok((out.next().expect("source"), out.next().expect("edit")))
+}
+
 /// `Salad::edit`, asynchronously: the source motion and its edit.
 pub async fn edit(
     s: &Salad,

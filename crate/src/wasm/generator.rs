@@ -11,7 +11,7 @@
 
 use super::download;
 use super::engine::{self, Ticker};
-use super::motion_js::motion_to_js;
+use super::motion_js::{motion_from_js, motion_to_js};
 use super::{abort_error, global_get, js_error, yield_now, Words};
 use crate::pipeline::{Edit, EditRequest, GenerateRequest, Motion, Salad, SaladError};
 use burn::tensor::Device;
@@ -52,7 +52,11 @@ struct JsGenerate {
 #[serde(deny_unknown_fields)]
 struct JsEdit {
     prompt: String,
-    frames: usize,
+    /// Absent when a source motion gives the length.
+    frames: Option<usize>,
+    /// Read separately (a motion object of typed arrays).
+    #[allow(dead_code)]
+    source: Option<serde::de::IgnoredAny>,
     #[serde(default = "default_steps")]
     steps: usize,
     #[serde(default = "default_guidance")]
@@ -77,7 +81,7 @@ fn default_self_attn() -> f64 {
 
 fn parse<T: for<'de> Deserialize<'de>>(v: JsValue, what: &str) -> Result<T, JsValue> {
     let allowed: &[&str] = if what == "edit" {
-        &["prompt", "frames", "steps", "guidance", "seed", "foot_lock", "edit", "self_attn_fraction"]
+        &["prompt", "frames", "steps", "guidance", "seed", "foot_lock", "edit", "self_attn_fraction", "source"]
     } else {
         &["prompt", "frames", "steps", "guidance", "seed", "foot_lock"]
     };
@@ -397,7 +401,15 @@ export type Edit =
   | { kind: "refine"; target: string }
   | { kind: "reweight"; word: string; scale: number }
   | { kind: "mirror"; mode: "lower" | "upper" | "all" };
-export interface EditRequest extends GenerateRequest { edit: Edit; self_attn_fraction?: number; }
+export interface EditRequest extends Omit<GenerateRequest, "frames"> {
+  /** The length to generate; absent when `source` is given. */
+  frames?: number;
+  edit: Edit;
+  self_attn_fraction?: number;
+  /** A motion to edit instead of a generation (one with features, e.g. from motionFromBvh, at most
+   *  max_frames long): inverted by DDIM under `prompt`, which should describe it. */
+  source?: Motion;
+}
 export interface AttentionMap { words: string[]; parts: string[]; frames: number; data: Float32Array; }
 export interface Motion { fps: number; frames: number; joints: Float32Array; features: Float32Array; attention: AttentionMap; }
 export interface EditResult { source: Motion; edited: Motion; }
@@ -595,7 +607,9 @@ impl Generator {
     /// Generate a motion and its edit from the same noise:
     /// `{ prompt, frames, steps, guidance, seed, edit: { kind: "word_swap", target, source_fraction }
     /// | { kind: "refine", target } | { kind: "reweight", word, scale } | { kind: "mirror", mode } }`.
-    /// Resolves to `{ source, edited }`.
+    /// With `source` (a motion with features) instead of `frames`, that motion is
+    /// edited: its latent inverted by DDIM under `prompt`, then edited from that
+    /// noise (progress counts both passes). Resolves to `{ source, edited }`.
     #[wasm_bindgen(unchecked_return_type = "Promise<EditResult>")]
     pub fn edit(
         &self,
@@ -604,13 +618,36 @@ impl Generator {
     ) -> js_sys::Promise {
         let inner = self.inner.clone();
         wasm_bindgen_futures::future_to_promise(async move {
+            let source = prop(&request, "source");
+            let source = match source.is_undefined() || source.is_null() {
+                true => None,
+                false => {
+                    Some(motion_from_js(&source).map_err(|e| js_error(format!("edit's source: {}", describe(&e))))?)
+                }
+            };
             let r: JsEdit = parse(request, "edit")?;
+            let s = &inner.salad;
+            let (frames, z0) = match (&source, r.frames) {
+                (None, Some(frames)) => (frames, None),
+                (None, None) => return Err(js_error("edit needs frames (the length to generate) or a source motion")),
+                (Some(_), Some(_)) => return Err(js_error("edit takes frames or a source motion, not both")),
+                (Some(m), None) => {
+                    let f = super::edits::source_features(m, s, "edit")?;
+                    if f.frames() < s.limits.min_frames || f.frames() > s.limits.max_frames {
+                        return Err(js_error(format!(
+                            "edit's source has {} frames; an edit takes {} to {}",
+                            m.frames, s.limits.min_frames, s.limits.max_frames
+                        )));
+                    }
+                    (f.frames(), Some(s.encode(&f).map_err(salad_error)?))
+                }
+            };
             let mut ticker = ticker(&inner, on_progress.unwrap_or(JsValue::UNDEFINED))?;
             let busy = start(&inner)?;
             let req = EditRequest {
                 source: GenerateRequest {
                     prompt: r.prompt,
-                    frames: r.frames,
+                    frames,
                     steps: r.steps,
                     guidance: r.guidance,
                     seed: r.seed,
@@ -619,7 +656,11 @@ impl Generator {
                 self_attn_fraction: r.self_attn_fraction,
             };
             let lock = r.foot_lock.unwrap_or(inner.salad.foot_lock);
-            let (s, e) = engine::edit(&inner.salad, &req, lock, &mut ticker).await.map_err(salad_error)?;
+            let (s, e) = match z0 {
+                None => engine::edit(&inner.salad, &req, lock, &mut ticker).await,
+                Some(z0) => engine::edit_inverted(&inner.salad, &req, z0, lock, &mut ticker).await,
+            }
+            .map_err(salad_error)?;
             drop(busy);
             let o = Object::new();
             let _ = Reflect::set(&o, &"source".into(), &motion_to_js(&s));

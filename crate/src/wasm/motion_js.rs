@@ -109,6 +109,39 @@ pub fn motion_from_js(o: &JsValue) -> Result<Motion, JsValue> {
 }
 
 /// The motion as BVH text (HumanML3D's 22-joint skeleton).
+/// The largest BVH file `motionFromBvh` reads.
+const MAX_BVH_BYTES: usize = 64 << 20;
+
+/// A BVH file as a motion for `inpaint` and `reflect`: its bytes (plain or
+/// gzip) or its text, of any rig `salad build-dataset` reads, retargeted to
+/// the 22 joints, resampled to 20 fps and turned to face +Z, with its features
+/// and no attention maps. `name` (the file's) is named in errors.
+#[wasm_bindgen(js_name = motionFromBvh, unchecked_return_type = "Motion")]
+pub fn motion_from_bvh(
+    #[wasm_bindgen(unchecked_param_type = "Uint8Array | ArrayBuffer | string")] file: &JsValue,
+    name: Option<String>,
+) -> Result<JsValue, JsValue> {
+    let name = name.unwrap_or_else(|| "the BVH file".into());
+    let bytes = if let Some(text) = file.as_string() {
+        text.into_bytes()
+    } else if let Some(a) = file.dyn_ref::<Uint8Array>() {
+        a.to_vec()
+    } else if let Some(b) = file.dyn_ref::<js_sys::ArrayBuffer>() {
+        Uint8Array::new(b).to_vec()
+    } else {
+        return Err(js_error("motionFromBvh takes the file's bytes (a Uint8Array or ArrayBuffer) or its text"));
+    };
+    if bytes.len() > MAX_BVH_BYTES {
+        let mb = bytes.len() >> 20;
+        return Err(js_error(format!(
+            "{name}: {mb} MB, more than the {} MB a BVH file may have here",
+            MAX_BVH_BYTES >> 20
+        )));
+    }
+    let f = crate::data::convert::bvh_bytes_features(&bytes, &name).map_err(|e| js_error(e.to_string()))?;
+    Ok(motion_to_js(&Motion::from_features(&f)))
+}
+
 #[wasm_bindgen(js_name = toBvh)]
 pub fn to_bvh(#[wasm_bindgen(unchecked_param_type = "Motion")] motion: &JsValue) -> Result<String, JsValue> {
     let m = motion_from_js(motion)?;

@@ -289,8 +289,9 @@ pub struct EditArgs {
     /// (root, left_leg, right_leg, spine, left_arm, right_arm, head, legs, arms, lower, upper).
     #[arg(long, value_delimiter = ',')]
     pub keep_parts: Vec<String>,
-    /// Inpainting: the source motion, a .bvh (any rig build-dataset reads) or a
-    /// .npy of features; without it the source is generated from --prompt.
+    /// The source motion, a .bvh (any rig build-dataset reads) or a .npy of
+    /// features; without it the source is generated from --prompt. The attention
+    /// edits invert it by DDIM under --prompt (which should describe it).
     #[arg(long = "source")]
     pub source_file: Option<PathBuf>,
     /// Inpainting: kept tokens (4 frames each) this close to a regenerated frame are blended into it.
@@ -320,6 +321,34 @@ fn reflect(a: &EditArgs, salad: &Salad) -> Result<(), CliError> {
     Ok(())
 }
 
+/// A user's motion file (`--source`): its latent, and the VAE's reconstruction of it
+/// (the motion an edit starts from), cropped to a multiple of 4 frames within the limits.
+fn encoded_source(path: &std::path::Path, salad: &Salad) -> Result<(burn::tensor::Tensor<4>, Motion), CliError> {
+    let e = |e: salad::pipeline::SaladError| e.to_string();
+    let mut f = salad::data::convert::motion_file_features(path)?;
+    let frames = f.frames() / 4 * 4;
+    let limits = &salad.limits;
+    if frames < limits.min_frames || frames > limits.max_frames {
+        return Err(format!(
+            "{}: {frames} frames at 20 fps; a source takes {} to {} ({:.1} to {:.1} s)",
+            path.display(),
+            limits.min_frames,
+            limits.max_frames,
+            limits.min_frames as f64 / 20.0,
+            limits.max_frames as f64 / 20.0
+        )
+        .into());
+    }
+    f.data.truncate(frames * f.dim);
+    let z = salad.encode(&f).map_err(e)?;
+    let m = salad.finish(salad::pipeline::Latents {
+        z: z.clone(),
+        heat: burn::tensor::Tensor::zeros([frames / 4 * 7, 1], &salad.device()),
+        tokens: salad.text.tokenizer().unconditional(),
+    });
+    Ok((z, m.map_err(e)?))
+}
+
 /// Inpainting: the source from a file or generated from --prompt, regenerated
 /// under --target (or --prompt) outside the kept frames and parts.
 fn inpaint(a: &EditArgs, salad: &Salad) -> Result<(), CliError> {
@@ -329,28 +358,9 @@ fn inpaint(a: &EditArgs, salad: &Salad) -> Result<(), CliError> {
     let mut req = a.source.request()?;
     let (source_z, source) = match &a.source_file {
         Some(path) => {
-            let f = salad::data::convert::motion_file_features(path)?;
-            let frames = f.frames() / 4 * 4;
-            let limits = &salad.limits;
-            if frames < limits.min_frames || frames > limits.max_frames {
-                return Err(format!(
-                    "{}: {frames} frames at 20 fps; inpainting takes {} to {} ({:.1} to {:.1} s)",
-                    path.display(),
-                    limits.min_frames,
-                    limits.max_frames,
-                    limits.min_frames as f64 / 20.0,
-                    limits.max_frames as f64 / 20.0
-                )
-                .into());
-            }
-            req.frames = frames;
-            let z = salad.encode(&f).map_err(e)?;
-            let m = salad.finish(salad::pipeline::Latents {
-                z: z.clone(),
-                heat: burn::tensor::Tensor::zeros([frames / 4 * 7, 1], &salad.device()),
-                tokens: salad.text.tokenizer().unconditional(),
-            });
-            (z, m.map_err(e)?)
+            let (z, m) = encoded_source(path, salad)?;
+            req.frames = m.frames;
+            (z, m)
         }
         None => {
             let l = salad.run(salad.start_generate(&req).map_err(e)?, &mut |_: usize, _: usize| true).map_err(e)?;
@@ -412,14 +422,38 @@ pub fn edit(a: EditArgs) -> Result<(), CliError> {
         EditKind::Inpaint => return inpaint(&a, &load(&a.source)?),
         EditKind::Reflect => return reflect(&a, &load(&a.source)?),
     };
-    let req = EditRequest { source: a.source.request()?, edit, self_attn_fraction: a.self_attn_fraction };
+    let mut req = EditRequest { source: a.source.request()?, edit, self_attn_fraction: a.self_attn_fraction };
     let salad = load(&a.source)?;
     let b = bar(req.source.steps);
-    let (src, edited) = salad.edit(&req, &mut |i: usize, _: usize| {
+    let mut tick = |i: usize, _: usize| {
         b.set_position(i as u64);
         true
-    })?;
+    };
+    let mut inverted = None;
+    let (src, edited) = match &a.source_file {
+        None => salad.edit(&req, &mut tick)?,
+        Some(path) => {
+            // A capture of the user's: inverted under --prompt, which should describe it.
+            let (z0, recon) = encoded_source(path, &salad)?;
+            req.source.frames = recon.frames;
+            let noise = salad.invert(z0, &req.source.prompt, req.source.steps, &mut tick)?;
+            let mut l = salad.run(salad.start_edit_from(&req, noise)?, &mut tick)?.into_iter();
+            let (src, edited) = (salad.finish(l.next().expect("source"))?, salad.finish(l.next().expect("edit"))?);
+            let feats = |m: &Motion| salad::motion::Features { dim: 263, data: m.features.clone() };
+            let (mm, _) = salad::vae::mpjpe_mm(&feats(&src), &feats(&recon), 22);
+            // After the bar: a hidden bar (no terminal) would swallow the line.
+            inverted = Some(format!(
+                "DDIM inversion: the source regenerated from its inverted noise is {mm:.1} mm (MPJPE) from the \
+                 capture as the VAE encodes it, at guidance {} (lower guidance follows the capture closer)",
+                req.source.guidance
+            ));
+            (src, edited)
+        }
+    };
     b.finish_and_clear();
+    if let Some(line) = inverted {
+        println!("{line}");
+    }
     write_motion(&a.source.out, &edited)?;
     if let Some(p) = &a.source_out {
         write_motion(p, &src)?;
