@@ -3,6 +3,8 @@
 //! evaluator ([`encoders`], trained by [`train`]) behind the text-to-motion
 //! [`metrics`]. Reconstruction MPJPE lives with the VAE ([`crate::vae::eval`]).
 
+#[cfg(not(target_arch = "wasm32"))]
+pub mod edit_cases;
 pub mod edits;
 pub mod encoders;
 pub mod families;

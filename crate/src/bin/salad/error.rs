@@ -42,6 +42,8 @@ pub enum CliError {
     #[error(transparent)]
     Family(#[from] salad::evaluation::families::FamilyError),
     #[error(transparent)]
+    EditCase(#[from] salad::evaluation::edit_cases::EditCaseError),
+    #[error(transparent)]
     Strip(#[from] salad::render::strip::StripError),
 }
 

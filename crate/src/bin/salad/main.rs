@@ -19,12 +19,13 @@ mod choices;
 #[cfg(not(target_arch = "wasm32"))]
 mod data_cmd;
 #[cfg(not(target_arch = "wasm32"))]
+mod edits_cmd;
+#[cfg(not(target_arch = "wasm32"))]
 mod error;
 #[cfg(not(target_arch = "wasm32"))]
 mod eval_cmd;
 #[cfg(not(target_arch = "wasm32"))]
 mod evaluate_cmd;
-#[cfg(not(target_arch = "wasm32"))]
 mod families_cmd;
 #[cfg(not(target_arch = "wasm32"))]
 mod gen_cmd;
@@ -77,6 +78,9 @@ enum Command {
     /// The paraphrase test set: per action family, how often real clips and motions
     /// generated for its prompts pass its physical checks.
     Families(families_cmd::FamiliesArgs),
+    /// The edit metrics: per edit case, what the edit keeps of its source, how far it
+    /// moves toward its target text, and whether mirroring raised the other hand.
+    EvalEdits(edits_cmd::EvalEditsArgs),
 }
 
 #[cfg(not(target_arch = "wasm32"))]
@@ -97,6 +101,7 @@ fn main() -> ExitCode {
         Command::Generate(a) => gen_cmd::generate(a),
         Command::Edit(a) => gen_cmd::edit(a),
         Command::Families(a) => families_cmd::families(a),
+        Command::EvalEdits(a) => edits_cmd::eval_edits(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
