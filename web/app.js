@@ -100,11 +100,32 @@ async function setupViews() {
     const canvas = $("scene" + k);
     let r = null;
     try { r = new Renderer(canvas); } catch (e) { status(explain(e), true); }
-    let drag = null;
-    canvas.addEventListener("pointerdown", (e) => { drag = [e.clientX, e.clientY]; canvas.setPointerCapture(e.pointerId); });
-    canvas.addEventListener("pointerup", () => (drag = null));
+    // One pointer (mouse, pen or finger) turns the view; two fingers pinch to zoom.
+    let drag = null, pinch = null;
+    const down = new Map();
+    const spread = () => { const [a, b] = [...down.values()]; return Math.hypot(a[0] - b[0], a[1] - b[1]) || 1; };
+    canvas.addEventListener("pointerdown", (e) => {
+      down.set(e.pointerId, [e.clientX, e.clientY]);
+      try { canvas.setPointerCapture(e.pointerId); } catch { /* a pointer the browser no longer tracks */ }
+      if (down.size === 2) { pinch = spread(); drag = null; } else if (down.size === 1) drag = [e.clientX, e.clientY];
+    });
+    const up = (e) => {
+      down.delete(e.pointerId);
+      if (down.size < 2) pinch = null;
+      drag = down.size === 1 ? [...down.values()][0] : null;
+    };
+    canvas.addEventListener("pointerup", up);
+    canvas.addEventListener("pointercancel", up);
     canvas.addEventListener("pointermove", (e) => {
-      if (!drag || !r) return;
+      if (!down.has(e.pointerId) || !r) return;
+      down.set(e.pointerId, [e.clientX, e.clientY]);
+      if (pinch !== null && down.size === 2) {
+        // A zoom step for every 15 % the fingers spread (in) or close (out).
+        const steps = Math.trunc(Math.log(spread() / pinch) / Math.log(1.15));
+        if (steps) { zoomBy(-steps); pinch *= 1.15 ** steps; }
+        return;
+      }
+      if (!drag) return;
       const dx = e.clientX - drag[0], dy = e.clientY - drag[1];
       drag = [e.clientX, e.clientY];
       for (const v of views) v.r && v.r.orbit(-dx * 0.01, dy * 0.01);
@@ -116,14 +137,23 @@ async function setupViews() {
       const zoom = { "+": -1, "=": -1, "-": 1, "_": 1 }[e.key];
       if (!turn && !zoom) return;
       e.preventDefault();
-      for (const v of views) if (v.r) turn ? v.r.orbit(turn[0], turn[1]) : v.r.zoom(zoom);
+      if (turn) for (const v of views) v.r && v.r.orbit(turn[0], turn[1]);
+      else zoomBy(zoom);
       state.dirty = true;
     });
-    canvas.addEventListener("wheel", (e) => { e.preventDefault(); for (const v of views) v.r && v.r.zoom(Math.sign(e.deltaY)); state.dirty = true; }, { passive: false });
+    canvas.addEventListener("wheel", (e) => { e.preventDefault(); zoomBy(Math.sign(e.deltaY)); }, { passive: false });
     return { canvas, r, heat: $("heat" + k), word: $("heatWord" + k), motion: null };
   });
   for (const v of views) v.word.addEventListener("change", () => drawHeat(v));
   requestAnimationFrame(frame);
+}
+
+// Zoom both views by `steps` (positive: out); the net zoom is kept on #views for tests.
+function zoomBy(steps) {
+  for (let i = 0; i < Math.abs(steps); i++) for (const v of views) v.r && v.r.zoom(Math.sign(steps));
+  const box = $("views");
+  box.dataset.zoom = String(Number(box.dataset.zoom || 0) + steps);
+  state.dirty = true;
 }
 
 // True when the canvas had to change size (and so must be drawn again).

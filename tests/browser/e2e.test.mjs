@@ -442,6 +442,33 @@ test("a user's BVH, keep-and-regenerate, the exact mirror and a long motion", { 
       assert.ok(Math.abs(a[0] + b[0]) < 1e-3 && Math.abs(a[1] - b[1]) < 1e-3, `${a} vs ${b}`);
     });
 
+    await t.test("touch: two fingers pinch to zoom, one finger turns the view", async () => {
+      const shot = () => page.locator("#sceneA").screenshot();
+      await page.click("#play"); // hold the frame still
+      const before = await shot();
+      await page.evaluate(() => {
+        const c = document.getElementById("sceneA"), r = c.getBoundingClientRect();
+        const ev = (type, id, x, y) => c.dispatchEvent(new PointerEvent(type, {
+          pointerId: id, pointerType: "touch", isPrimary: id === 1, clientX: r.left + x, clientY: r.top + y, bubbles: true,
+        }));
+        ev("pointerdown", 11, 100, 150); ev("pointerdown", 12, 140, 150);
+        for (let x = 150; x <= 300; x += 10) ev("pointermove", 12, x, 150);
+        ev("pointerup", 12, 300, 150); ev("pointerup", 11, 100, 150);
+      });
+      assert.ok(Number(await page.getAttribute("#views", "data-zoom")) <= -5, "the fingers spread 7.5 times: zoomed in");
+      await page.waitForTimeout(300);
+      const zoomed = await shot();
+      assert.ok(!before.equals(zoomed), "the view changed");
+      await page.evaluate(() => {
+        const c = document.getElementById("sceneA"), r = c.getBoundingClientRect();
+        const ev = (type, x) => c.dispatchEvent(new PointerEvent(type, { pointerId: 13, pointerType: "touch", isPrimary: true, clientX: r.left + x, clientY: r.top + 150, bubbles: true }));
+        ev("pointerdown", 100); for (let x = 110; x <= 250; x += 10) ev("pointermove", x); ev("pointerup", 250);
+      });
+      await page.waitForTimeout(300);
+      assert.ok(!zoomed.equals(await shot()), "one finger turned the view");
+      await page.click("#play");
+    });
+
     await t.test("a long motion from a timeline", async () => {
       await page.fill("#timeline", "a person walks | 2\nno seconds here");
       await page.click("#timelineBtn");
