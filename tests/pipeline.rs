@@ -260,8 +260,8 @@ fn bundles_round_trip_and_refuse_damaged_files() {
     for n in ["text-encoder.json", "text-encoder.f16.safetensors", "tokenizer.json"] {
         files.insert(n.to_string(), std::fs::read(te.join(n)).unwrap());
     }
-    files.insert("vae.bin".into(), m.vae.to_bytes().unwrap());
-    files.insert("denoiser.bin".into(), m.denoiser.to_bytes(&small_config()).unwrap());
+    files.insert("vae.safetensors".into(), m.vae.to_bytes().unwrap());
+    files.insert("denoiser.safetensors".into(), m.denoiser.to_bytes(&small_config()).unwrap());
     files.insert("Mean.npy".into(), salad::data::npy::to_bytes(&[263], &[0.0; 263]));
     files.insert("Std.npy".into(), salad::data::npy::to_bytes(&[263], &[1.0; 263]));
     write_bundle(&dir, files, "test", Limits::default()).unwrap();
@@ -285,8 +285,8 @@ fn bundles_round_trip_and_refuse_damaged_files() {
         assert!(e.contains(name), "{name}: {e}");
         std::fs::write(&p, &good).unwrap();
     }
-    std::fs::remove_file(dir.join("vae.bin")).unwrap();
-    assert!(Salad::load_dir(&dir, &device).err().unwrap().to_string().contains("vae.bin"));
+    std::fs::remove_file(dir.join("vae.safetensors")).unwrap();
+    assert!(Salad::load_dir(&dir, &device).err().unwrap().to_string().contains("vae.safetensors"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -389,7 +389,7 @@ fn denoiser_training_learns_resumes_and_fine_tunes() {
     let val_loss: Vec<f64> = log.iter().filter(|r| r["kind"] == "val").map(|r| r["loss"].as_f64().unwrap()).collect();
     assert_eq!((train_loss.len(), val_loss.len()), (4, 4));
     assert!(val_loss[3] < 0.8 * val_loss[0], "validation loss {val_loss:?}");
-    for f in ["checkpoint/model.bpk", "checkpoint/optim.bpk", "checkpoint/state.json", "denoiser.bin"] {
+    for f in ["checkpoint/model.bpk", "checkpoint/optim.bpk", "checkpoint/state.json", "denoiser.safetensors"] {
         assert!(dir.join(f).exists(), "{f}");
     }
     // Resume to 210 steps: the log goes on from step 200.
@@ -409,10 +409,10 @@ fn denoiser_training_learns_resumes_and_fine_tunes() {
     let err = train(&dev, &other, &clips, &clips, &cache, Run::new(&dir).resume(true)).unwrap_err();
     assert!(matches!(&err, TrainError::Config(m) if m.contains("differs")), "{err}");
     // Fine-tuning at lr 0 writes back the very weights it started from.
-    let init = dir.join("denoiser.bin");
+    let init = dir.join("denoiser.safetensors");
     let ft = DenoiserTrainConfig { init: Some(init.clone()), lr: 0.0, max_steps: 2, val_every: 0, ..cfg.clone() };
     train(&dev, &ft, &clips, &clips, &cache, Run::new(dir.join("ft"))).unwrap();
-    assert_eq!(std::fs::read(dir.join("ft/denoiser.bin")).unwrap(), std::fs::read(&init).unwrap());
+    assert_eq!(std::fs::read(dir.join("ft/denoiser.safetensors")).unwrap(), std::fs::read(&init).unwrap());
     let wrong = DenoiserTrainConfig { denoiser: other.denoiser, ..ft.clone() };
     let err = train(&dev, &wrong, &clips, &clips, &cache, Run::new(dir.join("ft2"))).unwrap_err();
     assert!(matches!(&err, TrainError::Config(m) if m.contains("differs")), "{err}");

@@ -252,7 +252,7 @@ proptest! {
     #[test]
     fn bundle_manifests(e in edits()) {
         let files: std::collections::BTreeMap<String, Vec<u8>> =
-            [("vae.bin".to_string(), vec![1u8; 64]), ("Mean.npy".to_string(), vec![2u8; 16])].into();
+            [("vae.safetensors".to_string(), vec![1u8; 64]), ("Mean.npy".to_string(), vec![2u8; 16])].into();
         let m = salad::pipeline::bundle::BundleManifest::describe(&files, "test", salad::pipeline::Limits::default());
         let json = apply(&serde_json::to_vec_pretty(&m).unwrap(), &e);
         if let Ok(m) = salad::pipeline::bundle::BundleManifest::from_json(&json) {

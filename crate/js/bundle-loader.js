@@ -1,7 +1,7 @@
 // Downloads a model bundle for Generator.fromUrl (crate/src/wasm/download.rs).
 //
 // Every file the manifest lists is fetched at once, with one combined progress.
-// Files are kept in the Cache API under their URL and SHA-256 ("…/vae.bin?sha256=…"),
+// Files are kept in the Cache API under their URL and SHA-256 ("…/vae.safetensors?sha256=…"),
 // so a second visit reads them from disk, works offline, and a new bundle (new
 // checksums) replaces the old one: entries of the same folder whose checksum is no
 // longer listed are deleted once the new bundle has been stored.

@@ -1,17 +1,21 @@
-//! Self-describing weights files: a magic tag, a format version, the model's
-//! config as JSON, then burn's parameter record. One file rebuilds a model,
-//! natively and in the browser.
+//! Self-describing weights files: plain safetensors, the parameters as
+//! tensors and, in the header's `__metadata__`, what the file is and the
+//! model's config as JSON (`format: "salad-web"`, `kind`, `version`,
+//! `config`, `producer`). One file rebuilds a model, natively and in the
+//! browser, and any safetensors reader (Python's `safetensors`, Hugging
+//! Face's tools) opens it.
 //!
-//! Layout (little-endian): magic (8 bytes), version (u32), JSON length (u32),
-//! JSON, record bytes.
+//! Files of the container used before 2026-12-21 (a magic tag, a version,
+//! the config's JSON, then the same safetensors parameters) are still read.
 
 use serde::{de::DeserializeOwned, Serialize};
+use std::collections::BTreeMap;
 
 /// What was wrong with a weights file; `what` names its kind (VAE, denoiser, evaluator).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum StoreError {
-    #[error("not a {what} weights file (bad magic number)")]
-    Magic { what: String },
+    #[error("not {what} weights: {why}")]
+    Magic { what: String, why: String },
     #[error("{what} weights of format version {found}; this build reads version {expected}")]
     Version { what: String, found: u32, expected: u32 },
     #[error("{what} weights file is truncated ({part})")]
@@ -27,33 +31,100 @@ pub enum StoreError {
     Write(String),
 }
 
-/// Pack a config and a parameter record.
-pub fn pack(magic: &[u8; 8], version: u32, config: &impl Serialize, record: &[u8]) -> Result<Vec<u8>, StoreError> {
-    let json = serde_json::to_vec(config).map_err(|e| StoreError::Write(e.to_string()))?;
-    let mut out = Vec::with_capacity(16 + json.len() + record.len());
-    out.extend_from_slice(magic);
-    out.extend_from_slice(&version.to_le_bytes());
-    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
+/// A kind of weights file: its name in the metadata and in errors, its
+/// format version, and the tag and version of its earlier container.
+pub struct Kind {
+    pub name: &'static str,
+    /// The name in messages ("VAE").
+    pub title: &'static str,
+    pub version: u32,
+    pub legacy_magic: &'static [u8; 8],
+    pub legacy_version: u32,
+}
+
+/// The `format` entry of every weights file's metadata.
+pub const FORMAT: &str = "salad-web";
+
+/// A model's weights file: its parameters cast to `dtype` (`F32` for
+/// training runs, `F16` for the shipped weights) with `kind` and `config` in
+/// the metadata. The same model gives the same bytes (the header's keys sorted).
+pub fn save<M: burn_store::ModuleSnapshot>(
+    model: &M,
+    kind: &Kind,
+    config: &impl Serialize,
+    dtype: burn::tensor::DType,
+) -> Result<Vec<u8>, StoreError> {
+    let json = serde_json::to_string(config).map_err(|e| StoreError::Write(e.to_string()))?;
+    let metadata = [
+        ("format", FORMAT.to_string()),
+        ("kind", kind.name.to_string()),
+        ("version", kind.version.to_string()),
+        ("config", json),
+        ("producer", concat!("salad-web ", env!("CARGO_PKG_VERSION"), " (burn-store)").to_string()),
+    ];
+    canonical_header(&params_to_bytes(model, dtype, &metadata)?)
+}
+
+/// A weights file's config and its parameters (safetensors bytes for
+/// [`params_from_bytes`]): this format, or the earlier container.
+pub fn open<'a, C: DeserializeOwned>(kind: &Kind, bytes: &'a [u8]) -> Result<(C, &'a [u8]), StoreError> {
+    if bytes.starts_with(kind.legacy_magic) {
+        return unpack_legacy(kind, bytes);
+    }
+    let what = kind.title.to_string();
+    let (_, meta) = safetensors::SafeTensors::read_metadata(bytes)
+        .map_err(|e| StoreError::Magic { what: what.clone(), why: format!("not safetensors: {e}") })?;
+    let m = meta.metadata().clone().unwrap_or_default();
+    let get = |k: &str| m.get(k).map(String::as_str);
+    if get("format") != Some(FORMAT) {
+        let why = "a safetensors file without salad-web's metadata".to_string();
+        return Err(StoreError::Magic { what, why });
+    }
+    if get("kind") != Some(kind.name) {
+        let why = format!("its metadata says it holds a {}", get("kind").unwrap_or("model of no kind"));
+        return Err(StoreError::Magic { what, why });
+    }
+    let found = get("version").and_then(|v| v.parse().ok()).unwrap_or(0);
+    if found != kind.version {
+        return Err(StoreError::Version { what, found, expected: kind.version });
+    }
+    let config = get("config").ok_or_else(|| StoreError::Config { what: what.clone(), message: "no config".into() })?;
+    let config = serde_json::from_str(config).map_err(|e| StoreError::Config { what, message: e.to_string() })?;
+    Ok((config, bytes))
+}
+
+/// The header of safetensors `bytes` written again with its keys (and
+/// metadata keys) sorted: burn-store writes them in a random (HashMap) order.
+fn canonical_header(bytes: &[u8]) -> Result<Vec<u8>, StoreError> {
+    let bad = |m: String| StoreError::Write(format!("reordering the safetensors header: {m}"));
+    let n = bytes.get(..8).map(|b| u64::from_le_bytes(b.try_into().unwrap()) as usize).ok_or(bad("short".into()))?;
+    let header = bytes.get(8..8 + n).ok_or(bad("truncated".into()))?;
+    let mut h: BTreeMap<String, serde_json::Value> = serde_json::from_slice(header).map_err(|e| bad(e.to_string()))?;
+    if let Some(m) = h.get_mut("__metadata__") {
+        let sorted: BTreeMap<String, serde_json::Value> =
+            serde_json::from_value(m.clone()).map_err(|e| bad(e.to_string()))?;
+        *m = serde_json::to_value(sorted).map_err(|e| bad(e.to_string()))?;
+    }
+    let mut json = serde_json::to_vec(&h).map_err(|e| bad(e.to_string()))?;
+    // The data stays 8-byte aligned, as safetensors writers keep it.
+    json.resize(json.len().div_ceil(8) * 8, b' ');
+    let mut out = Vec::with_capacity(8 + json.len() + bytes.len() - 8 - n);
+    out.extend_from_slice(&(json.len() as u64).to_le_bytes());
     out.extend_from_slice(&json);
-    out.extend_from_slice(record);
+    out.extend_from_slice(&bytes[8 + n..]);
     Ok(out)
 }
 
-/// Split a file made by [`pack`] into its config and record, checking the
-/// tag and version; `what` names the file kind in errors.
-pub fn unpack<'a, C: DeserializeOwned>(
-    magic: &[u8; 8],
-    version: u32,
-    bytes: &'a [u8],
-    what: &str,
-) -> Result<(C, &'a [u8]), StoreError> {
-    let what = what.to_string();
-    if bytes.len() < 16 || &bytes[..8] != magic {
-        return Err(StoreError::Magic { what });
+/// The container before 2026-12-21 (little-endian): magic (8 bytes), version
+/// (u32), JSON length (u32), JSON config, safetensors parameters.
+fn unpack_legacy<'a, C: DeserializeOwned>(kind: &Kind, bytes: &'a [u8]) -> Result<(C, &'a [u8]), StoreError> {
+    let what = kind.title.to_string();
+    if bytes.len() < 16 {
+        return Err(StoreError::Truncated { what, part: "header cut off" });
     }
     let found = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
-    if found != version {
-        return Err(StoreError::Version { what, found, expected: version });
+    if found != kind.legacy_version {
+        return Err(StoreError::Version { what, found, expected: kind.legacy_version });
     }
     let n = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
     let Some(json) = bytes.get(16..16 + n) else {
@@ -68,23 +139,36 @@ pub fn unpack<'a, C: DeserializeOwned>(
     Ok((config, record))
 }
 
-/// A model's parameters as safetensors bytes, floats cast to `dtype`
-/// (`F32` for training runs, `F16` for the shipped weights: half the bytes).
-/// The same parameters give the same bytes: burn's three default metadata
-/// entries come out in a random (HashMap) order, so there is one entry instead.
-pub fn params_to_bytes<M: burn_store::ModuleSnapshot>(
+/// A file of the earlier container, for the tests that read one.
+#[cfg(test)]
+pub(crate) fn pack_legacy(kind: &Kind, config: &impl Serialize, record: &[u8]) -> Vec<u8> {
+    let json = serde_json::to_vec(config).unwrap();
+    let mut out = Vec::with_capacity(16 + json.len() + record.len());
+    out.extend_from_slice(kind.legacy_magic);
+    out.extend_from_slice(&kind.legacy_version.to_le_bytes());
+    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
+    out.extend_from_slice(&json);
+    out.extend_from_slice(record);
+    out
+}
+
+/// A model's parameters as safetensors bytes, floats cast to `dtype`, with
+/// these metadata entries (burn's defaults cleared).
+fn params_to_bytes<M: burn_store::ModuleSnapshot>(
     model: &M,
     dtype: burn::tensor::DType,
+    metadata: &[(&str, String)],
 ) -> Result<Vec<u8>, StoreError> {
-    let mut store = burn_store::SafetensorsStore::from_bytes(None)
-        .clear_metadata()
-        .metadata("producer", concat!("salad-web ", env!("CARGO_PKG_VERSION"), " (burn-store)"))
-        .with_to_adapter(burn_store::FloatCastAdapter::to(dtype));
+    let mut store = burn_store::SafetensorsStore::from_bytes(None).clear_metadata();
+    for (k, v) in metadata {
+        store = store.metadata(*k, v.clone());
+    }
+    let mut store = store.with_to_adapter(burn_store::FloatCastAdapter::to(dtype));
     model.save_into(&mut store).map_err(|e| StoreError::Write(e.to_string()))?;
     store.get_bytes().map_err(|e| StoreError::Write(e.to_string()))
 }
 
-/// Loads parameters written by [`params_to_bytes`] (any float dtype) into
+/// Loads the parameters of a weights file ([`open`]'s; any float dtype) into
 /// `model` as float32; every parameter must come from the file and every
 /// tensor of the file must be used, so a file of another model is an error.
 pub fn params_from_bytes<M: burn_store::ModuleSnapshot>(

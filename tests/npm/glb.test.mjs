@@ -19,7 +19,7 @@ const { GLTFLoader } = await import(join(deps, "three", "examples", "jsm", "load
 const { Generator, toGlb } = await loadPackage();
 
 const files = new Map();
-for (const n of ["model.json", "vae.bin", "denoiser.bin", "Mean.npy", "Std.npy", "text-encoder.json", "text-encoder.f16.safetensors", "tokenizer.json"]) {
+for (const n of ["model.json", "vae.safetensors", "denoiser.safetensors", "Mean.npy", "Std.npy", "text-encoder.json", "text-encoder.f16.safetensors", "tokenizer.json"]) {
   files.set(n, new Uint8Array(readFileSync(join(model, n))));
 }
 

@@ -13,7 +13,7 @@ const model = process.env.SALAD_MODEL || join(root, "build", "model-random");
 const { Generator, motionFromBvh, toBvh, toJson, toNpy } = await loadPackage();
 
 const files = new Map();
-for (const n of ["model.json", "vae.bin", "denoiser.bin", "Mean.npy", "Std.npy", "text-encoder.json", "text-encoder.f16.safetensors", "tokenizer.json"]) {
+for (const n of ["model.json", "vae.safetensors", "denoiser.safetensors", "Mean.npy", "Std.npy", "text-encoder.json", "text-encoder.f16.safetensors", "tokenizer.json"]) {
   files.set(n, new Uint8Array(readFileSync(join(model, n))));
 }
 

@@ -3,9 +3,14 @@
 use super::{Denoiser, DenoiserConfig, DenoiserError};
 use burn::tensor::{DType, Device};
 
-const MAGIC: &[u8; 8] = b"SALADDEN";
-/// 2: parameters as safetensors (1 was burn's burnpack record).
-const VERSION: u32 = 2;
+/// 3: plain safetensors (2 was the earlier container, still read; 1 burn's burnpack record).
+pub(crate) const KIND: crate::store::Kind = crate::store::Kind {
+    name: "denoiser",
+    title: "denoiser",
+    version: 3,
+    legacy_magic: b"SALADDEN",
+    legacy_version: 2,
+};
 
 /// A denoiser with the config it was built from.
 impl Denoiser {
@@ -15,15 +20,14 @@ impl Denoiser {
 
     /// The weights file with the parameters stored as `dtype` (F32 or F16).
     pub fn to_bytes_as(&self, config: &DenoiserConfig, dtype: DType) -> Result<Vec<u8>, DenoiserError> {
-        let params = crate::store::params_to_bytes(self, dtype).map_err(|e| DenoiserError::Weights(e.to_string()))?;
-        crate::store::pack(MAGIC, VERSION, config, &params).map_err(|e| DenoiserError::Weights(e.to_string()))
+        crate::store::save(self, &KIND, config, dtype).map_err(|e| DenoiserError::Weights(e.to_string()))
     }
 
     pub fn load_bytes(bytes: &[u8], device: &Device) -> Result<(Self, DenoiserConfig), DenoiserError> {
-        let (config, record): (DenoiserConfig, _) = crate::store::unpack(MAGIC, VERSION, bytes, "denoiser")
-            .map_err(|e| DenoiserError::Weights(e.to_string()))?;
+        let (config, record): (DenoiserConfig, _) =
+            crate::store::open(&KIND, bytes).map_err(|e| DenoiserError::Weights(e.to_string()))?;
         let mut model = config.init(device)?;
-        crate::store::params_from_bytes(&mut model, record, "denoiser")
+        crate::store::params_from_bytes(&mut model, record, KIND.title)
             .map_err(|e| DenoiserError::Weights(e.to_string()))?;
         Ok((model, config))
     }

@@ -99,9 +99,11 @@ fn save_load_is_exact_and_bad_files_are_errors() {
     assert_eq!(a, b, "bit-exact after a round trip");
     assert!(Denoiser::load_bytes(&bytes[..bytes.len() / 2], &device).is_err());
     assert!(Denoiser::load_bytes(b"SALADVAE\x01\0\0\0", &device).is_err());
-    let mut other = bytes.clone();
-    other[8] = 9;
-    assert!(Denoiser::load_bytes(&other, &device).unwrap_err().to_string().contains("version"));
+    let v9 = crate::store::Kind { version: 9, ..super::store::KIND };
+    let other = crate::store::save(&m, &v9, &cfg, burn::tensor::DType::F32).unwrap();
+    assert!(Denoiser::load_bytes(&other, &device).unwrap_err().to_string().contains("version 9"));
+    let legacy = crate::store::pack_legacy(&super::store::KIND, &cfg, &bytes);
+    assert_eq!(Denoiser::load_bytes(&legacy, &device).unwrap().1, cfg, "the earlier container still loads");
 }
 
 #[test]

@@ -286,14 +286,14 @@ impl Task for DenoiserTask<'_> {
     }
 
     fn checkpointed(&mut self, model: &Denoiser, dir: &Path) -> Result<(), TrainError> {
-        let weights = dir.join("denoiser.bin");
+        let weights = dir.join("denoiser.safetensors");
         std::fs::write(&weights, model.to_bytes(&self.cfg.denoiser)?).map_err(io(&weights))
     }
 }
 
 /// Train on latent clips (from [`super::data::encode_clips`]) with cached
 /// caption features, in the shared loop ([`crate::training::run`]). `device`
-/// must have autodiff. Writes into `run.dir` the checkpoint, `denoiser.bin`
+/// must have autodiff. Writes into `run.dir` the checkpoint, `denoiser.safetensors`
 /// (weights for shipping, at each checkpoint) and `log.jsonl`; returns the
 /// mean training loss of the last logging interval.
 pub fn train(

@@ -147,20 +147,24 @@ impl Evaluator {
     }
 }
 
-const MAGIC: &[u8; 8] = b"SALADEVL";
-const VERSION: u32 = 1;
+const KIND: crate::store::Kind = crate::store::Kind {
+    name: "evaluator",
+    title: "evaluator",
+    version: 2,
+    legacy_magic: b"SALADEVL",
+    legacy_version: 1,
+};
 
 /// Evaluator weights files (the layout of [`crate::store`]).
 impl Evaluator {
     pub fn to_bytes(&self, config: &EvaluatorConfig) -> Result<Vec<u8>, EvalError> {
-        let params = crate::store::params_to_bytes(self, burn::tensor::DType::F32)?;
-        Ok(crate::store::pack(MAGIC, VERSION, config, &params)?)
+        Ok(crate::store::save(self, &KIND, config, burn::tensor::DType::F32)?)
     }
 
     pub fn load_bytes(bytes: &[u8], device: &Device) -> Result<(Self, EvaluatorConfig), EvalError> {
-        let (config, record): (EvaluatorConfig, _) = crate::store::unpack(MAGIC, VERSION, bytes, "evaluator")?;
+        let (config, record): (EvaluatorConfig, _) = crate::store::open(&KIND, bytes)?;
         let mut model = config.init(device)?;
-        crate::store::params_from_bytes(&mut model, record, "evaluator")?;
+        crate::store::params_from_bytes(&mut model, record, KIND.title)?;
         Ok((model, config))
     }
 }
@@ -216,7 +220,7 @@ mod tests {
         assert!(Evaluator::load_bytes(b"SALADVAE\x02\0\0\0\0\0\0\0", &d)
             .unwrap_err()
             .to_string()
-            .contains("bad magic"));
+            .contains("not evaluator weights"));
         let mut bad = e.to_bytes(&cfg).unwrap();
         bad.truncate(bad.len() / 2);
         assert!(Evaluator::load_bytes(&bad, &d).is_err());

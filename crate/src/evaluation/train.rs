@@ -338,14 +338,14 @@ impl Task for EvaluatorTask<'_> {
 
     fn best(&mut self, model: &Evaluator, dir: &Path) -> Result<(), TrainError> {
         self.best = self.last;
-        let path = dir.join("evaluator.bin");
+        let path = dir.join("evaluator.safetensors");
         std::fs::write(&path, model.to_bytes(&self.cfg.evaluator)?).map_err(io(&path))
     }
 }
 
 /// Train on `train` (validating on `val`) in the shared loop
 /// ([`crate::training::run`]), writing into `run.dir` the checkpoint,
-/// `evaluator.bin` (the weights of the best validation top-3 plus label
+/// `evaluator.safetensors` (the weights of the best validation top-3 plus label
 /// accuracy) and `log.jsonl`. `device` must have autodiff. Returns this
 /// run's best validation numbers (the last ones when a resumed run found
 /// none better than before).
@@ -417,7 +417,8 @@ mod tests {
         let best =
             train(&device.clone().autodiff(), &cfg, &clips(48, 1), &clips(64, 2), &table, Run::new(&dir)).unwrap();
         assert_eq!(best.label_accuracy, 1.0, "{best:?}");
-        let (e, _) = Evaluator::load_bytes(&std::fs::read(dir.join("evaluator.bin")).unwrap(), &device).unwrap();
+        let (e, _) =
+            Evaluator::load_bytes(&std::fs::read(dir.join("evaluator.safetensors")).unwrap(), &device).unwrap();
         assert_eq!(validate(&e, &clips(64, 2), &table, 6, &device).label_accuracy, 1.0);
         let log = std::fs::read_to_string(dir.join("log.jsonl")).unwrap();
         assert!(log.contains("\"val\""));

@@ -4,7 +4,7 @@
 //!
 //! ```text
 //! model.json                     this manifest
-//! vae.bin, denoiser.bin          weights files (crate::store layout)
+//! vae.safetensors, denoiser.safetensors          weights files (crate::store layout)
 //! Mean.npy, Std.npy              feature statistics of the training set
 //! text-encoder.json, text-encoder.f16.safetensors, tokenizer.json   (the text encoder's own manifest)
 //! ```
@@ -21,7 +21,8 @@ use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
 
-pub const BUNDLE_FORMAT: u32 = 1;
+/// 2: the weights as plain safetensors (`vae.safetensors`, `denoiser.safetensors`; 1 had `.bin` files).
+pub const BUNDLE_FORMAT: u32 = 2;
 /// What every bundle's weights carry from the shared data they are trained on.
 pub const WEIGHTS_LICENSE: &str = "Non-commercial use only. Trained on the Bandai Namco Research Motion Dataset \
 (CC BY-NC 4.0), CMU Graphics Lab Motion Capture Database data (mocap.cs.cmu.edu; created with funding from NSF \
@@ -30,7 +31,7 @@ See the model card.";
 pub const BUNDLE_MANIFEST: &str = "model.json";
 /// Files every bundle has besides the manifest.
 pub const BUNDLE_FILES: [&str; 7] =
-    ["vae.bin", "denoiser.bin", "Mean.npy", "Std.npy", MANIFEST_FILE, WEIGHTS_F16_FILE, TOKENIZER_FILE];
+    ["vae.safetensors", "denoiser.safetensors", "Mean.npy", "Std.npy", MANIFEST_FILE, WEIGHTS_F16_FILE, TOKENIZER_FILE];
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FileEntry {
@@ -76,7 +77,7 @@ impl BundleManifest {
             .map_err(|e| arg(format!("{BUNDLE_MANIFEST} is not a model manifest: {e}")))?;
         if m.format != BUNDLE_FORMAT {
             return Err(arg(format!(
-                "the model files are of format {}; this version reads format {BUNDLE_FORMAT}",
+                "the model files are of format {}; this version reads format {BUNDLE_FORMAT} (write the bundle again: salad bundle)",
                 m.format
             )));
         }
@@ -135,8 +136,9 @@ impl Salad {
                 manifest.verify(n, get(n)?)?;
             }
         }
-        let vae = Vae::load_bytes(get("vae.bin")?, device)?;
-        let (denoiser, dcfg) = Denoiser::load_bytes(get("denoiser.bin")?, device).map_err(|e| arg(e.to_string()))?;
+        let vae = Vae::load_bytes(get("vae.safetensors")?, device)?;
+        let (denoiser, dcfg) =
+            Denoiser::load_bytes(get("denoiser.safetensors")?, device).map_err(|e| arg(e.to_string()))?;
         if dcfg.latent_dim != vae.config.latent_dim {
             return Err(arg(format!(
                 "the denoiser expects {}-channel latents, the VAE makes {}",

@@ -1,16 +1,16 @@
 //! Weights files: the architecture and the parameters in one blob, so a
 //! file alone rebuilds the VAE, natively and in the browser.
 //!
-//! Layout: [`crate::store`] with the tag `b"SALADVAE"`: format version (u32), length of the
-//! JSON [`VaeConfig`] (u32), that JSON, then the parameters as safetensors
-//! (float32, or float16 for shipping; loaded as float32 either way).
+//! Layout: [`crate::store`]: safetensors with kind `vae` and the JSON
+//! [`VaeConfig`] in its metadata, the parameters float32, or float16 for
+//! shipping (loaded as float32 either way).
 
 use burn::tensor::{DType, Device};
 
 use super::{Vae, VaeConfig, VaeError};
 
-const MAGIC: &[u8; 8] = b"SALADVAE";
-const VERSION: u32 = 2;
+const KIND: crate::store::Kind =
+    crate::store::Kind { name: "vae", title: "VAE", version: 3, legacy_magic: b"SALADVAE", legacy_version: 2 };
 
 impl Vae {
     /// The weights file as bytes (see the module docs for the layout).
@@ -20,15 +20,14 @@ impl Vae {
 
     /// The weights file with the parameters stored as `dtype` (F32 or F16).
     pub fn to_bytes_as(&self, dtype: DType) -> Result<Vec<u8>, VaeError> {
-        let params = crate::store::params_to_bytes(self, dtype).map_err(|e| VaeError::Format(e.to_string()))?;
-        crate::store::pack(MAGIC, VERSION, &self.config, &params).map_err(|e| VaeError::Format(e.to_string()))
+        crate::store::save(self, &KIND, &self.config, dtype).map_err(|e| VaeError::Format(e.to_string()))
     }
 
     /// Rebuilds a VAE from [`Vae::to_bytes`]'s output, on `device`.
     pub fn load_bytes(bytes: &[u8], device: &Device) -> Result<Self, VaeError> {
         let (config, record) = split(bytes)?;
         let mut vae = Vae::new(&config, device)?;
-        crate::store::params_from_bytes(&mut vae, record, "VAE").map_err(|e| VaeError::Format(e.to_string()))?;
+        crate::store::params_from_bytes(&mut vae, record, KIND.title).map_err(|e| VaeError::Format(e.to_string()))?;
         Ok(vae)
     }
 
@@ -50,7 +49,7 @@ impl Vae {
 
 /// Splits a weights file into its config and its parameter record.
 fn split(bytes: &[u8]) -> Result<(VaeConfig, &[u8]), VaeError> {
-    crate::store::unpack(MAGIC, VERSION, bytes, "VAE").map_err(|e| VaeError::Format(e.to_string()))
+    crate::store::open(&KIND, bytes).map_err(|e| VaeError::Format(e.to_string()))
 }
 
 #[cfg(test)]
@@ -108,20 +107,28 @@ mod tests {
         let vae = Vae::new(&VaeConfig::paper(), &dev).unwrap();
         let bytes = vae.to_bytes().unwrap();
         let msg = |b: &[u8]| Vae::load_bytes(b, &dev).unwrap_err().to_string();
-        assert!(msg(b"hello").contains("magic"));
-        assert!(msg(&bytes[..20]).contains("truncated") || msg(&bytes[..20]).contains("corrupt"));
-        assert!(msg(&bytes[..bytes.len() / 2]).contains("corrupt"));
-        let mut wrong_version = bytes.clone();
-        wrong_version[8] = 9;
-        assert!(msg(&wrong_version).contains("version"));
-        // A file whose config says 16 channels but whose record holds 32.
-        let small = Vae::new(&VaeConfig { latent_dim: 16, ..VaeConfig::paper() }, &dev).unwrap();
-        let (_, record) = split(&bytes).unwrap();
-        let mut franken = small.to_bytes().unwrap();
-        let (_, small_record) = split(&franken).unwrap();
-        let keep = franken.len() - small_record.len();
-        franken.truncate(keep);
-        franken.extend_from_slice(record);
+        assert!(msg(b"hello").contains("not VAE weights"), "{}", msg(b"hello"));
+        assert!(msg(&bytes[..20]).contains("not VAE weights"), "{}", msg(&bytes[..20]));
+        let half = msg(&bytes[..bytes.len() / 2]);
+        assert!(half.contains("corrupt") || half.contains("not safetensors"), "{half}");
+        let other = |kind: &crate::store::Kind, c: &VaeConfig| crate::store::save(&vae, kind, c, DType::F32).unwrap();
+        let v9 = crate::store::Kind { version: 9, ..KIND };
+        assert!(msg(&other(&v9, &vae.config)).contains("version 9"));
+        let den = crate::store::Kind { name: "denoiser", ..KIND };
+        assert!(msg(&other(&den, &vae.config)).contains("holds a denoiser"));
+        // A file whose config says 16 channels but whose parameters hold 32.
+        let franken = other(&KIND, &VaeConfig { latent_dim: 16, ..VaeConfig::paper() });
         assert!(msg(&franken).contains("do not fit"), "{}", msg(&franken));
+        // Any safetensors reader opens it: the config is in the metadata.
+        let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+        let m = meta.metadata().clone().unwrap();
+        assert_eq!((m["format"].as_str(), m["kind"].as_str()), ("salad-web", "vae"));
+        assert_eq!(serde_json::from_str::<VaeConfig>(&m["config"]).unwrap(), vae.config);
+        // A file of the earlier container still loads.
+        let legacy = crate::store::pack_legacy(&KIND, &vae.config, &bytes);
+        assert!(legacy.starts_with(b"SALADVAE"));
+        let z = Tensor::<4>::random([1, 3, 7, 32], Distribution::Normal(0.0, 1.0), &dev);
+        let (a, b) = (vae.decode(z.clone()).unwrap(), Vae::load_bytes(&legacy, &dev).unwrap().decode(z).unwrap());
+        assert_eq!(to_vec(a), to_vec(b));
     }
 }

@@ -332,11 +332,11 @@ impl Task for VaeTask<'_> {
     }
 
     fn best(&mut self, model: &Vae, dir: &Path) -> Result<(), TrainError> {
-        Ok(model.save_weights(&dir.join("vae_best.bin"))?)
+        Ok(model.save_weights(&dir.join("vae_best.safetensors"))?)
     }
 
     fn checkpointed(&mut self, model: &Vae, dir: &Path) -> Result<(), TrainError> {
-        Ok(model.save_weights(&dir.join("vae.bin"))?)
+        Ok(model.save_weights(&dir.join("vae.safetensors"))?)
     }
 }
 
@@ -362,8 +362,8 @@ pub struct VaeData<'a> {
 ///
 /// Writes to `run.dir`: `checkpoint/`, `log.jsonl` (train rows carry the
 /// loss terms `{total,recon,pos,vel,kl,heading}`, val rows
-/// `{"val":{mpjpe_mm,loss,clips,frames}}`), `vae.bin` (weights for shipping,
-/// at every checkpoint), `vae_best.bin` (those of the lowest validation
+/// `{"val":{mpjpe_mm,loss,clips,frames}}`), `vae.safetensors` (weights for shipping,
+/// at every checkpoint), `vae_best.safetensors` (those of the lowest validation
 /// MPJPE) and `train_config.json`.
 pub fn train_on(
     device: &Device,
@@ -406,7 +406,7 @@ pub fn train_on(
 
     let mut task = VaeTask { cfg, sampler, val_clips, normalizer, last_val: None };
     let (model, summary) = crate::training::run(&mut task, device, run)?;
-    let weights = out_dir.join("vae.bin");
+    let weights = out_dir.join("vae.safetensors");
     if !weights.exists() {
         // Resumed a finished run: still leave a weights file.
         model.valid().save_weights(&weights)?;

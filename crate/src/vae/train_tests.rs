@@ -170,8 +170,8 @@ fn train_writes_checkpoints_logs_weights_and_resumes() {
         "checkpoint/model.bpk",
         "checkpoint/optim.bpk",
         "checkpoint/state.json",
-        "vae.bin",
-        "vae_best.bin",
+        "vae.safetensors",
+        "vae_best.safetensors",
         "train_config.json",
     ] {
         assert!(dir.join(f).exists(), "{f}");
@@ -194,11 +194,11 @@ fn train_writes_checkpoints_logs_weights_and_resumes() {
     // Fine-tuning starts from the given weights: at lr 0 they come out unchanged
     // (a random start would not).
     let ft = dir.join("ft");
-    let init = dir.join("vae.bin");
+    let init = dir.join("vae.safetensors");
     let cfg_ft = TrainConfig { init: Some(init.clone()), lr: 0.0, max_steps: 2, val_every: 0, ..cfg.clone() };
     let report = train_on(&dev, &cfg_ft, data, Run::new(&ft)).unwrap();
     assert_eq!((report.steps, report.resumed_from), (2, None));
-    assert_eq!(std::fs::read(ft.join("vae.bin")).unwrap(), std::fs::read(&init).unwrap());
+    assert_eq!(std::fs::read(ft.join("vae.safetensors")).unwrap(), std::fs::read(&init).unwrap());
     let bad = TrainConfig { vae: VaeConfig { latent_dim: 16, ..cfg.vae.clone() }, ..cfg_ft.clone() };
     assert!(train_on(&dev, &bad, data, Run::new(dir.join("ft2"))).unwrap_err().to_string().contains("differs"));
     let missing = TrainConfig { init: Some(dir.join("nope.bin")), ..cfg_ft };

@@ -23,7 +23,7 @@ pub struct EvalEditsArgs {
     /// The model bundle.
     #[arg(long, default_value = "web/model")]
     pub model: PathBuf,
-    #[arg(long, default_value = "weights/evaluator.bin")]
+    #[arg(long, default_value = "weights/evaluator.safetensors")]
     pub evaluator: PathBuf,
     /// Folder with the float32 text encoder (the evaluator's sentence embeddings).
     #[arg(long, default_value = "build/text-encoder")]

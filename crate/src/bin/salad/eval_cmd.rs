@@ -123,13 +123,13 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), CliError> {
 pub struct EvalVaeArgs {
     #[arg(long, default_value = "data/mocap")]
     pub dataset: PathBuf,
-    #[arg(long, default_value = "runs/vae-web/vae_best.bin")]
+    #[arg(long, default_value = "runs/vae-web/vae_best.safetensors")]
     pub vae: PathBuf,
     /// train, val or test.
     #[arg(long, value_enum, default_value_t = Split::Test)]
     pub split: Split,
     /// The evaluator whose motion codes give the reconstruction FID; "none" skips it.
-    #[arg(long, default_value = "weights/evaluator.bin")]
+    #[arg(long, default_value = "weights/evaluator.safetensors")]
     pub evaluator: PathBuf,
     /// Write the numbers as JSON here too.
     #[arg(long)]

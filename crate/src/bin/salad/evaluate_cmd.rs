@@ -112,7 +112,7 @@ pub fn train_evaluator(a: TrainEvalArgs) -> Result<(), CliError> {
         "best validation: R-precision top-1 {:.3}, top-3 {:.3}, label accuracy {:.3}",
         best.r_precision_top1, best.r_precision_top3, best.label_accuracy
     );
-    println!("wrote {}", a.out.join("evaluator.bin").display());
+    println!("wrote {}", a.out.join("evaluator.safetensors").display());
     Ok(())
 }
 
@@ -123,9 +123,9 @@ pub struct EvaluateArgs {
     /// The model bundle to evaluate.
     #[arg(long, default_value = "web/model")]
     pub model: PathBuf,
-    /// The evaluator (`train-evaluator` writes OUT/evaluator.bin; the one used for the
+    /// The evaluator (`train-evaluator` writes OUT/evaluator.safetensors; the one used for the
     /// model card is shipped in weights/).
-    #[arg(long, default_value = "weights/evaluator.bin")]
+    #[arg(long, default_value = "weights/evaluator.safetensors")]
     pub evaluator: PathBuf,
     #[arg(long, default_value = "build/text-encoder")]
     pub text_encoder: PathBuf,

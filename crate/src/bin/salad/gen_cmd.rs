@@ -53,8 +53,8 @@ pub fn init(a: InitArgs) -> Result<(), CliError> {
     let vae = Vae::new(&vcfg, &dev)?;
     let den = dcfg.init(&dev)?;
     let mut files = text_files(&a.text_encoder, &a.text_encoder.join("served"))?;
-    files.insert("vae.bin".into(), vae.to_bytes()?);
-    files.insert("denoiser.bin".into(), den.to_bytes(&dcfg)?);
+    files.insert("vae.safetensors".into(), vae.to_bytes()?);
+    files.insert("denoiser.safetensors".into(), den.to_bytes(&dcfg)?);
     files.insert("Mean.npy".into(), read(&a.dataset.join("Mean.npy"))?);
     files.insert("Std.npy".into(), read(&a.dataset.join("Std.npy"))?);
     write_bundle(
@@ -70,10 +70,10 @@ pub fn init(a: InitArgs) -> Result<(), CliError> {
 #[derive(Args)]
 pub struct BundleArgs {
     /// Trained VAE weights (default: the shipped ones).
-    #[arg(long, default_value = "weights/vae.bin")]
+    #[arg(long, default_value = "weights/vae.safetensors")]
     pub vae: PathBuf,
     /// Trained denoiser weights (default: the shipped ones).
-    #[arg(long, default_value = "weights/denoiser.bin")]
+    #[arg(long, default_value = "weights/denoiser.safetensors")]
     pub denoiser: PathBuf,
     /// Folder with the Mean.npy/Std.npy the model was trained with (a dataset folder, or weights/).
     #[arg(long, default_value = "weights")]
@@ -97,8 +97,8 @@ pub fn bundle(a: BundleArgs) -> Result<(), CliError> {
     let vae = Vae::load_weights(&a.vae, &dev)?;
     let (den, dcfg) = salad::denoiser::Denoiser::load_bytes(&read(&a.denoiser)?, &dev).map_err(at(&a.denoiser))?;
     let mut files = text_files(&a.text_encoder, &a.text_encoder.join("served"))?;
-    files.insert("vae.bin".into(), vae.to_bytes_as(dtype)?);
-    files.insert("denoiser.bin".into(), den.to_bytes_as(&dcfg, dtype)?);
+    files.insert("vae.safetensors".into(), vae.to_bytes_as(dtype)?);
+    files.insert("denoiser.safetensors".into(), den.to_bytes_as(&dcfg, dtype)?);
     files.insert("Mean.npy".into(), read(&a.dataset.join("Mean.npy"))?);
     files.insert("Std.npy".into(), read(&a.dataset.join("Std.npy"))?);
     let total: usize = files.values().map(Vec::len).sum();

@@ -107,8 +107,8 @@ pub fn vae(a: VaeArgs) -> Result<(), CliError> {
 pub struct DenoiserArgs {
     #[arg(long, default_value = "data/mocap")]
     pub dataset: PathBuf,
-    /// Trained VAE weights (a run's vae.bin or vae_best.bin).
-    #[arg(long, default_value = "runs/vae-web/vae_best.bin")]
+    /// Trained VAE weights (a run's vae.safetensors or vae_best.safetensors).
+    #[arg(long, default_value = "runs/vae-web/vae_best.safetensors")]
     pub vae: PathBuf,
     /// Folder with the float32 text encoder (scripts/text-encoder/setup.sh).
     #[arg(long, default_value = "build/text-encoder")]
@@ -326,7 +326,7 @@ pub fn denoiser(a: DenoiserArgs) -> Result<(), CliError> {
     if let Some(dir) = &a.bundle {
         super::gen_cmd::bundle(super::gen_cmd::BundleArgs {
             vae: a.vae.clone(),
-            denoiser: a.out.join("denoiser.bin"),
+            denoiser: a.out.join("denoiser.safetensors"),
             dataset: a.dataset.clone(),
             text_encoder: a.text_encoder.clone(),
             out: dir.clone(),
@@ -403,8 +403,8 @@ mod tests {
         let given = Some(PathBuf::from("a.bin"));
         assert_eq!(carried_init(&dir, given.clone(), false), given);
         assert_eq!(carried_init(&dir, None, true), None, "no earlier config");
-        std::fs::write(dir.join("train_config.json"), r#"{"init": "checkpoints/vae.bin", "seed": 1}"#).unwrap();
-        assert_eq!(carried_init(&dir, None, true), Some(PathBuf::from("checkpoints/vae.bin")));
+        std::fs::write(dir.join("train_config.json"), r#"{"init": "checkpoints/vae.safetensors", "seed": 1}"#).unwrap();
+        assert_eq!(carried_init(&dir, None, true), Some(PathBuf::from("checkpoints/vae.safetensors")));
         assert_eq!(carried_init(&dir, None, false), None, "a fresh run starts from nothing");
         std::fs::write(dir.join("train_config.json"), r#"{"init": null}"#).unwrap();
         assert_eq!(carried_init(&dir, None, true), None);
