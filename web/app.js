@@ -101,15 +101,21 @@ async function setupViews() {
     let r = null;
     try { r = new Renderer(canvas); } catch (e) { status(explain(e), true); }
     // One pointer (mouse, pen or finger) turns the view; two fingers pinch to zoom.
-    let drag = null, pinch = null;
+    let drag = null, pinch = null, travel = 0;
     const down = new Map();
     const spread = () => { const [a, b] = [...down.values()]; return Math.hypot(a[0] - b[0], a[1] - b[1]) || 1; };
     canvas.addEventListener("pointerdown", (e) => {
       down.set(e.pointerId, [e.clientX, e.clientY]);
       try { canvas.setPointerCapture(e.pointerId); } catch { /* a pointer the browser no longer tracks */ }
-      if (down.size === 2) { pinch = spread(); drag = null; } else if (down.size === 1) drag = [e.clientX, e.clientY];
+      if (down.size === 2) { pinch = spread(); drag = null; } else if (down.size === 1) { drag = [e.clientX, e.clientY]; travel = 0; }
     });
     const up = (e) => {
+      // A tap on the source's figure, with "keep and regenerate" chosen, picks a body part.
+      if (e.type === "pointerup" && down.size === 1 && travel < 5 && k === "A" && r && $("editKind").value === "inpaint") {
+        const box = canvas.getBoundingClientRect(), dpr = canvas.width / Math.max(1, box.width);
+        const j = r.pick((e.clientX - box.left) * dpr, (e.clientY - box.top) * dpr, 30 * dpr);
+        if (j !== undefined) togglePart(j);
+      }
       down.delete(e.pointerId);
       if (down.size < 2) pinch = null;
       drag = down.size === 1 ? [...down.values()][0] : null;
@@ -127,6 +133,7 @@ async function setupViews() {
       }
       if (!drag) return;
       const dx = e.clientX - drag[0], dy = e.clientY - drag[1];
+      travel += Math.hypot(dx, dy);
       drag = [e.clientX, e.clientY];
       for (const v of views) v.r && v.r.orbit(-dx * 0.01, dy * 0.01);
       state.dirty = true;
@@ -146,6 +153,18 @@ async function setupViews() {
   });
   for (const v of views) v.word.addEventListener("change", () => drawHeat(v));
   requestAnimationFrame(frame);
+}
+
+// The body parts of the latent (pipeline::inpaint::PART_NAMES) and their joints.
+const PART_JOINTS = { root: [0], left_leg: [1, 4, 7, 10], right_leg: [2, 5, 8, 11], spine: [3, 6, 9], left_arm: [13, 16, 18, 20], right_arm: [14, 17, 19, 21], head: [12, 15] };
+
+// Keep or regenerate the body part of joint `j` (a tap on the figure).
+function togglePart(j) {
+  const part = Object.keys(PART_JOINTS).find((p) => PART_JOINTS[p].includes(j));
+  const box = part && document.querySelector(`#keepParts input[value="${part}"]`);
+  if (!box) return;
+  box.checked = !box.checked;
+  status(`${part.replace("_", " ")}: ${box.checked ? "kept" : "regenerated"} (tap the figure to choose the parts to keep).`);
 }
 
 // Zoom both views by `steps` (positive: out); the net zoom is kept on #views for tests.

@@ -426,6 +426,21 @@ test("a user's BVH, keep-and-regenerate, the exact mirror and a long motion", { 
       assert.equal(out.frames, Math.floor(src.frames / 4) * 4);
       // An empty keep set is an error of the model, in words.
       for (const box of await page.locator("#keepParts input").all()) await box.uncheck();
+      // A tap on the figure keeps its part.
+      await page.click("#play"); // the figure holds still between the taps
+      await page.locator("#sceneA").scrollIntoViewIfNeeded();
+      const c = await page.locator("#sceneA").boundingBox();
+      // The camera follows the root, so the spine's joints cross the view's vertical centre line.
+      let at = null;
+      for (let y = c.y + 10; y < c.y + c.height && !at; y += 15) {
+        await page.mouse.click(c.x + c.width / 2, y);
+        if (/: kept \(tap the figure/.test(await page.textContent("#status"))) at = y;
+      }
+      assert.ok(at, "a tap on the figure picks a part");
+      assert.equal(await page.locator("#keepParts input:checked").count(), 1, "one part chosen");
+      await page.mouse.click(c.x + c.width / 2, at);
+      assert.equal(await page.locator("#keepParts input:checked").count(), 0, "a second tap lets it go");
+      await page.click("#play");
       await page.click("#editBtn");
       await statusIs(page, /keep/i);
       assert.equal(await page.getAttribute("#status", "class"), "error");

@@ -54,6 +54,7 @@ export async function everyCall(files: Map<string, Uint8Array>, canvas: HTMLCanv
   r.setFrame(1.5);
   r.orbit(0.1, 0);
   r.zoom(1);
+  const picked: number | undefined = r.pick(10, 10, 30);
   r.draw();
   local.free();
 
@@ -71,6 +72,6 @@ export async function everyCall(files: Map<string, Uint8Array>, canvas: HTMLCanv
   w.cancel();
   w.terminate();
   const wc: boolean = await WorkerGenerator.clearCache();
-  console.log(real.edited.frames, fromBytes.frames, wbvh.frames, four.length, wfour.length, we.edited.frames, wi.frames, wt.frames, wr.frames, ww.length, wb, wc);
+  console.log(picked, real.edited.frames, fromBytes.frames, wbvh.frames, four.length, wfour.length, we.edited.frames, wi.frames, wt.frames, wr.frames, ww.length, wb, wc);
   return [backend, String(cleared), ...words, bvh, json, String(glb.length + npy.length + joints.length + heat), String(aborted)];
 }

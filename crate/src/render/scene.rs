@@ -186,6 +186,23 @@ impl Renderer {
         self.distance = (self.distance * (1.0 + delta * 0.1)).clamp(1.0, 20.0);
     }
 
+    /// The joint drawn nearest to canvas pixel (`x`, `y`) from the top left, as
+    /// the last `draw` placed it, if one is within `radius` pixels: what a
+    /// click on the figure points at.
+    pub fn pick(&self, x: f32, y: f32, radius: f32) -> Option<u32> {
+        let h = self.canvas.height().max(1) as f32;
+        self.pose()
+            .iter()
+            .enumerate()
+            .map(|(j, p)| {
+                let q = self.camera.pixel_at_position(*p);
+                (j, (q.x - x).hypot(h - q.y - y))
+            })
+            .filter(|&(_, d)| d <= radius)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(j, _)| j as u32)
+    }
+
     /// Whether the camera follows the root across the floor.
     #[wasm_bindgen(js_name = setFollow)]
     pub fn set_follow(&mut self, follow: bool) {
