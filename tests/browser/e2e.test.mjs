@@ -381,8 +381,8 @@ test("a user's BVH, keep-and-regenerate, the exact mirror and a long motion", { 
 
     await t.test("an unreadable file is told and changes nothing", async () => {
       await page.setInputFiles("#bvhFile", { name: "broken.bvh", mimeType: "text/plain", buffer: Buffer.from("HIERARCHY\nROOT x\n{ nonsense") });
-      await statusIs(page, /broken\.bvh/);
-      assert.equal(await page.getAttribute("#status", "class"), "error");
+      // "Reading broken.bvh…" comes first: wait for the error itself.
+      await page.waitForFunction(() => document.getElementById("status").className === "error", null, { timeout: 120_000 });
       assert.match(await page.textContent("#status"), /broken\.bvh.*line/);
       assert.ok(await page.isDisabled("#dlBvh"), "no motion was shown");
     });
@@ -442,8 +442,8 @@ test("a user's BVH, keep-and-regenerate, the exact mirror and a long motion", { 
       assert.equal(await page.locator("#keepParts input:checked").count(), 0, "a second tap lets it go");
       await page.click("#play");
       await page.click("#editBtn");
-      await statusIs(page, /keep/i);
-      assert.equal(await page.getAttribute("#status", "class"), "error");
+      await page.waitForFunction(() => document.getElementById("status").className === "error", null, { timeout: 120_000 });
+      assert.match(await page.textContent("#status"), /kept/i);
     });
 
     await t.test("the exact mirror", async () => {
