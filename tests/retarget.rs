@@ -104,7 +104,7 @@ fn cmu_asf_rigs() {
 fn every_rig_of_the_fixture_tree() {
     let d = common::mocap_tree::dir();
     for (path, rig, fps) in [
-        ("bandai-namco/dataset-1/data/dataset-1_walk_normal_001.bvh.gz", "bandai-namco", None),
+        ("bandai-namco/dataset-1/data/dataset-1_walk_normal_901.bvh.gz", "bandai-namco", None),
         ("cmu/bvh/90_01.bvh.gz", "cmu-motionbuilder", Some(30.0)),
         ("cmu/bvh/90_02.bvh.gz", "cmu-asf", Some(30.0)),
         ("cmu/bvh/90_03.bvh.gz", "cmu-asf-named", Some(30.0)),

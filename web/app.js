@@ -406,9 +406,14 @@ async function edit() {
     settingsToUrl(source, r.edit);
     show(res.source, res.edited);
     $("sourceTitle").textContent = "Source: " + r.prompt;
-    $("editedTitle").textContent = "Edited: " + ({ word_swap: "word swap → " + r.edit.target, refine: "refined → " + r.edit.target, reweight: `“${r.edit.word}” × ${r.edit.scale}`, mirror: "mirrored " + r.edit.mode })[r.edit.kind];
+    $("editedTitle").textContent = editTitle(r.edit);
     status("Edited (left: source, right: edit; same seed).");
   });
+}
+
+// The edited view's title for an attention edit.
+function editTitle(e) {
+  return "Edited: " + ({ word_swap: "word swap → " + e.target, refine: "refined → " + e.target, reweight: `“${e.word}” × ${e.scale}`, mirror: "mirrored " + e.mode })[e.kind];
 }
 
 // An attention edit of a motion not generated here (a BVH of the user's, a long
@@ -424,7 +429,7 @@ async function editCapture() {
     showPicks(null);
     show(res.source, res.edited);
     $("sourceTitle").textContent = `Regenerated from its inverted noise: ${prompt}`;
-    $("editedTitle").textContent = "Edited: " + ({ word_swap: "word swap → " + r.edit.target, refine: "refined → " + r.edit.target, reweight: `“${r.edit.word}” × ${r.edit.scale}`, mirror: "mirrored " + r.edit.mode })[r.edit.kind];
+    $("editedTitle").textContent = editTitle(r.edit);
     status(`Edited the motion by DDIM inversion under “${prompt}” (left: the motion regenerated from its inverted noise, closer at lower guidance; right: the edit)${cropped ? "; its first 9.8 s" : ""}.`);
   });
 }

@@ -397,11 +397,12 @@ pub fn files() -> Vec<(String, Vec<u8>)> {
     }
     let mut bin = |p: &str, b: Vec<u8>| out.push((p.to_string(), b));
     let walk = |rig: &Rig, units: f64, six: bool| gz(&bvh(rig, &BvhFormat { units, fps: 30.0, six }, 3.0));
+    // Take numbers 9xx: no file of the shared data has them, so none is mistaken for one.
     for (d, take, content, style) in [
-        ("dataset-1", "walk_normal_001", 0, 0),
-        ("dataset-1", "bow_old_001", 1, 1),
-        ("dataset-2", "walk_normal_001", 0, 0),
-        ("dataset-2", "wave-left-hand_elderly_001", 1, 1),
+        ("dataset-1", "walk_normal_901", 0, 0),
+        ("dataset-1", "bow_old_901", 1, 1),
+        ("dataset-2", "walk_normal_901", 0, 0),
+        ("dataset-2", "wave-left-hand_elderly_901", 1, 1),
     ] {
         let base = format!("bandai-namco/{d}/data/{d}_{take}");
         bin(&format!("{base}.bvh.gz"), walk(&bandai(), 100.0, true));
