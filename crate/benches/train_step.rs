@@ -17,6 +17,7 @@
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::tensor::{Device, Distribution, Tensor};
 use rand::SeedableRng;
+use salad::backprop::vae::VaeBatch;
 use salad::backprop::{loss_and_grads, Batch};
 use salad::denoiser::{Conditioning, DenoiserConfig, NoControl};
 use salad::vae::{vae_loss, LossWeights, Vae, VaeConfig};
@@ -101,17 +102,27 @@ fn denoiser_step(cfg: &DenoiserConfig, frames: usize, steps: usize) -> (f64, f64
 }
 
 fn vae_step(steps: usize) -> (f64, f64) {
+    use rand::RngExt;
     let dev = Device::flex().autodiff();
     let cfg = VaeConfig::paper();
     let mut vae = Vae::new(&cfg, &dev).expect("preset");
     let mut optim = AdamWConfig::new().init();
     let x = Tensor::<3>::random([64, 64, vae.feature_dim()], Distribution::Normal(0.0, 1.0), &dev);
+    let xs = values(x.clone());
     let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(0);
     let weights = LossWeights::default();
+    let engine = std::env::var("SALAD_BENCH_BURN").is_err();
     let secs = median_s(steps, || {
-        let out = vae.forward(x.clone(), &mut rng).expect("shape");
-        let loss = vae_loss(&out, x.clone(), &weights, 22);
-        let grads = GradientsParams::from_grads(loss.total.backward(), &vae);
+        let grads = if engine {
+            let n = 64 * 16 * vae.body_parts() * cfg.latent_dim;
+            let eps: Vec<f32> = (0..n).map(|_| rng.sample(rand_distr::StandardNormal)).collect();
+            let batch = VaeBatch { x: &xs, batch: 64, frames: 64, eps: &eps, dropout_seed: rng.random() };
+            salad::backprop::vae::loss_and_grads(&vae, &batch, &weights, 22, &Device::flex()).expect("batch").1
+        } else {
+            let out = vae.forward(x.clone(), &mut rng).expect("shape");
+            let loss = vae_loss(&out, x.clone(), &weights, 22);
+            GradientsParams::from_grads(loss.total.backward(), &vae)
+        };
         vae = optim.step(1e-4, vae.clone(), grads);
     });
     (secs, f64::NAN)
@@ -216,7 +227,8 @@ fn main() {
             continue;
         };
         let (secs, gflops, mb) = (v[0], v.get(1).copied().unwrap_or(f64::NAN), v.get(2).copied().unwrap_or(f64::NAN));
-        let reference = if with_torch { torch(shape, steps) } else { None };
+        // The official code has no evaluator of this design to time.
+        let reference = if with_torch && shape != "evaluator" { torch(shape, steps) } else { None };
         let (ts, tmb, ratio) = match reference {
             Some((ts, tmb)) => (format!("{ts:.3}"), format!("{tmb:.0}"), format!("{:.2}×", secs / ts)),
             None => ("-".into(), "-".into(), "-".into()),

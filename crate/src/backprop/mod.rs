@@ -7,7 +7,7 @@
 //! products go to `gemm` without transposed copies, padded keys are skipped
 //! rather than masked, dropout masks are recomputed from a seed, and every
 //! element-wise kernel runs on all cores. The gradients are checked against
-//! burn's autodiff of the same network (`tests.rs`); training falls back to
+//! burn's autodiff of the same network (`tests.rs`, `tests_vae.rs`); training falls back to
 //! burn's autodiff on other devices (WebGPU).
 
 pub mod attention;
@@ -15,9 +15,14 @@ pub mod denoiser;
 mod layer;
 pub mod ops;
 mod params;
+pub mod vae;
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_torch;
+#[cfg(test)]
+mod tests_vae;
 
 pub use denoiser::{loss_and_grads, Batch};
 

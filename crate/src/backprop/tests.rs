@@ -32,12 +32,34 @@ fn grad_values<const D: usize>(g: &GradientsParams, id: ParamId) -> Vec<f32> {
     g.get::<D>(id).expect("a gradient for every parameter").into_data().try_to_vec::<f32>().unwrap()
 }
 
-fn values(g: &GradientsParams, id: ParamId, rank: usize) -> Vec<f32> {
+pub(super) fn values(g: &GradientsParams, id: ParamId, rank: usize) -> Vec<f32> {
     match rank {
         1 => grad_values::<1>(g, id),
         2 => grad_values::<2>(g, id),
+        3 => grad_values::<3>(g, id),
         r => panic!("rank {r} parameter"),
     }
+}
+
+/// Asserts that `got` holds every parameter's gradient of `model` within 10⁻⁴ of
+/// `want`, relative to the largest of that parameter (at least `floor`).
+pub(super) fn assert_grads_match<M: Module>(model: &M, got: &GradientsParams, want: &GradientsParams, floor: f32) {
+    let mut ids = Ids(vec![]);
+    model.visit(&mut ids);
+    assert!(ids.0.len() > 60, "{} parameters", ids.0.len());
+    let mut worst = (0f32, String::new());
+    for (id, dims) in &ids.0 {
+        let (g, w) = (values(got, *id, dims.len()), values(want, *id, dims.len()));
+        assert_eq!(g.len(), w.len());
+        let scale = w.iter().fold(0f32, |m, v| m.max(v.abs())).max(floor);
+        for (a, e) in g.iter().zip(&w) {
+            let err = (a - e).abs() / scale;
+            if err > worst.0 {
+                worst = (err, format!("{dims:?}: {a} vs {e}"));
+            }
+        }
+    }
+    assert!(worst.0 < 1e-4, "largest relative gradient difference {} at {}", worst.0, worst.1);
 }
 
 /// burn's loss and gradients, as `denoiser::train::loss` computes them.
@@ -79,22 +101,7 @@ fn check_against_burn(cfg: DenoiserConfig, t: usize, motion_lengths: &[usize]) {
     let (want_loss, want) = burn_step(&model, &batch, c, &dev);
     let (loss, got) = loss_and_grads(&model, &batch, 7, &Device::flex()).unwrap();
     assert!((loss - want_loss).abs() < 1e-5 * want_loss.abs().max(1.0), "loss {loss} vs burn's {want_loss}");
-    let mut ids = Ids(vec![]);
-    model.visit(&mut ids);
-    assert!(ids.0.len() > 60, "{} parameters", ids.0.len());
-    let mut worst = (0f32, String::new());
-    for (id, dims) in &ids.0 {
-        let (g, w) = (values(&got, *id, dims.len()), values(&want, *id, dims.len()));
-        assert_eq!(g.len(), w.len());
-        let scale = w.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-3);
-        for (a, e) in g.iter().zip(&w) {
-            let err = (a - e).abs() / scale;
-            if err > worst.0 {
-                worst = (err, format!("{dims:?}: {a} vs {e}"));
-            }
-        }
-    }
-    assert!(worst.0 < 1e-4, "largest relative gradient difference {} at {}", worst.0, worst.1);
+    assert_grads_match(&model, &got, &want, 1e-3);
 }
 
 #[test]

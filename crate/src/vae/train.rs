@@ -13,6 +13,7 @@ use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::rngs::ChaCha8Rng;
 use rand::RngExt;
+use rand_distr::{Distribution as _, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use super::eval::{validate, ValStats};
@@ -63,6 +64,9 @@ pub struct TrainConfig {
     /// uniformly). Not written out: the command computes it again on resume.
     #[serde(skip)]
     pub clip_weights: Option<Vec<f64>>,
+    /// Train with the hand-written forward and backward (`crate::backprop::vae`)
+    /// where the device is the CPU's flex; burn's autodiff elsewhere, or when off.
+    pub hand_backward: bool,
 }
 
 impl Default for TrainConfig {
@@ -88,6 +92,7 @@ impl Default for TrainConfig {
             init: None,
             balance: Default::default(),
             clip_weights: None,
+            hand_backward: true,
         }
     }
 }
@@ -253,6 +258,8 @@ struct VaeTask<'a> {
     val_clips: Vec<&'a Features>,
     normalizer: &'a Normalizer,
     last_val: Option<ValStats>,
+    /// Steps by `crate::backprop::vae` (see [`TrainConfig::hand_backward`]).
+    hand: bool,
 }
 
 impl Task for VaeTask<'_> {
@@ -316,8 +323,16 @@ impl Task for VaeTask<'_> {
         device: &Device,
     ) -> Result<(LossValues, GradientsParams), TrainError> {
         let (b, w, dim) = (self.cfg.batch_size, self.cfg.window, self.normalizer.dim());
-        let x = Tensor::from_data(TensorData::new(self.sampler.batch(rng, b, self.normalizer), [b, w, dim]), device);
-        loss_and_grads(model, x, rng, &self.cfg.loss)
+        let x = self.sampler.batch(rng, b, self.normalizer);
+        if self.hand {
+            // The posterior noise in the order `Vae::sample` draws it, then the dropout seed.
+            let n = b * (w / super::TIME_DOWNSAMPLE) * model.body_parts() * model.config.latent_dim;
+            let eps: Vec<f32> = (0..n).map(|_| StandardNormal.sample(rng)).collect();
+            let batch =
+                crate::backprop::vae::VaeBatch { x: &x, batch: b, frames: w, eps: &eps, dropout_seed: rng.random() };
+            return Ok(crate::backprop::vae::loss_and_grads(model, &batch, &self.cfg.loss, JOINTS, &Device::flex())?);
+        }
+        loss_and_grads(model, Tensor::from_data(TensorData::new(x, [b, w, dim]), device), rng, &self.cfg.loss)
     }
 
     fn validate(&mut self, model: &Vae) -> Result<Option<Validation>, TrainError> {
@@ -404,7 +419,8 @@ pub fn train_on(
     let cfg_json = serde_json::to_vec_pretty(cfg).expect("a train config serialises");
     fs::write(&cfg_path, cfg_json).map_err(io(&cfg_path))?;
 
-    let mut task = VaeTask { cfg, sampler, val_clips, normalizer, last_val: None };
+    let hand = cfg.hand_backward && device.is_autodiff() && *device == Device::flex();
+    let mut task = VaeTask { cfg, sampler, val_clips, normalizer, last_val: None, hand };
     let (model, summary) = crate::training::run(&mut task, device, run)?;
     let weights = out_dir.join("vae.safetensors");
     if !weights.exists() {

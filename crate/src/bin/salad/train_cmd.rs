@@ -61,6 +61,10 @@ pub struct VaeArgs {
     /// The label power L of --balance-source's draws.
     #[arg(long, default_value_t = 0.0)]
     pub balance_label: f64,
+    /// Step with burn's autodiff instead of the hand-written backward (which
+    /// runs on the flex backend; docs/benchmarks.md).
+    #[arg(long)]
+    pub autodiff: bool,
 }
 
 pub fn vae(a: VaeArgs) -> Result<(), CliError> {
@@ -88,6 +92,7 @@ pub fn vae(a: VaeArgs) -> Result<(), CliError> {
         init: carried_init(&a.out, a.init.clone(), a.resume),
         loss: salad::vae::LossWeights { heading: a.heading_weight, ..Default::default() },
         balance: salad::data::balance::Balance { source: a.balance_source, label: a.balance_label },
+        hand_backward: !a.autodiff,
         ..TrainConfig::default()
     };
     let names: Vec<&str> = train.clips.iter().map(|c| c.name.as_str()).collect();
