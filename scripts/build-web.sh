@@ -62,7 +62,7 @@ echo "== web/shell.js (what the service worker keeps, and its version)"
 node -e '
 const fs = require("fs"), path = require("path"), crypto = require("crypto");
 const walk = (d) => fs.readdirSync(d, { withFileTypes: true }).flatMap((e) => e.isDirectory() ? walk(path.join(d, e.name)) : [path.join(d, e.name)]);
-const files = ["index.html", "app.js", "style.css", ...walk("web/pkg").map((f) => path.relative("web", f)).filter((f) => !f.endsWith(".d.ts")).sort()];
+const files = ["index.html", "app.js", "live.js", "style.css", ...walk("web/pkg").map((f) => path.relative("web", f)).filter((f) => !f.endsWith(".d.ts")).sort()];
 const h = crypto.createHash("sha256");
 for (const f of files) { h.update(f + "\0"); h.update(fs.readFileSync(path.join("web", f))); }
 const shell = { version: h.digest("hex").slice(0, 16), files: ["./", ...files.filter((f) => f !== "index.html")] };

@@ -67,13 +67,13 @@ done
 # In Node through the exports map (no flags), the types under tsc, a Vite build in Chromium.
 echo "== npm package tests (Node $(node --version))"
 node --test tests/npm/ 2>&1 | tee /tmp/salad-npm-tests.log
-need "$(count /tmp/salad-npm-tests.log '^# pass [0-9]+')" 5 "npm package tests"
+need "$(count /tmp/salad-npm-tests.log '^# pass [0-9]+')" 8 "npm package tests"
 
 # The page: generate, edit, downloads, axe-core, keyboard, phone width, the page fixes,
 # offline from the caches, a new bundle replacing the cached one, share links with bad values.
 echo "== page end-to-end tests (playwright-core, /usr/bin/chromium)"
 node --test tests/browser/e2e.test.mjs 2>&1 | tee /tmp/salad-e2e-tests.log
-need "$(count /tmp/salad-e2e-tests.log '^# pass [0-9]+')" 16 "page tests"
+need "$(count /tmp/salad-e2e-tests.log '^# pass [0-9]+')" 17 "page tests"
 echo "screenshots: target/e2e/page.png, target/e2e/page-390.png"
 
 if [ "${SALAD_BENCH:-0}" = 1 ]; then

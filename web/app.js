@@ -3,10 +3,11 @@
 // motions from a timeline, downloads and share links.
 import init, { Renderer, toBvh, toGlb, toJson } from "./pkg/salad.js";
 import { WorkerGenerator } from "./pkg/worker-client.js";
+import { LIVE, liveSource, liveJoin } from "./live.js";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
-const state = { source: null, edited: null, shown: null, abort: null, playing: true, t: 0, speed: 1, last: performance.now(), dirty: true, busy: false, ready: false };
+const state = { source: null, edited: null, shown: null, abort: null, playing: true, t: 0, speed: 1, last: performance.now(), dirty: true, busy: false, ready: false, live: null };
 
 // ---- settings <-> URL (the share link): the shown motion's request, and its edit if any
 const fields = { prompt: "prompt", seconds: "seconds", steps: "steps", guidance: "guidance", seed: "seed" };
@@ -195,15 +196,20 @@ function frame(now) {
   const n = frames();
   // While the model runs on the CPU, the view holds still: software WebGL would
   // take a core from the model's two workers.
-  const held = state.busy && $("backend").dataset.backend === "cpu";
+  // Live playback goes on while the next window is made, and waits at the end for it.
+  const held = state.busy && !state.live && $("backend").dataset.backend === "cpu";
   if (n && state.playing && !held) {
-    state.t = (state.t + dt * 20 * state.speed) % n;
+    const t = state.t + dt * 20 * state.speed;
+    state.t = state.live ? Math.min(t, n - 1) : t % n;
     $("scrub").value = state.t;
     state.dirty = true;
   }
   const shown = views.filter((v) => v.r && v.canvas.offsetParent !== null);
   for (const v of shown) if (resize(v.canvas)) state.dirty = true;
-  if (state.dirty) {
+  // Live on the CPU: draw at the motion's 20 fps, leaving the cores to the model's workers.
+  const thin = state.live && state.busy && $("backend").dataset.backend === "cpu" && now - (state.drawn || 0) < 50;
+  if (state.dirty && !thin) {
+    state.drawn = now;
     state.dirty = false;
     $("time").textContent = (state.t / 20).toFixed(1) + " s";
     for (const v of shown) {
@@ -271,7 +277,7 @@ function strongest(a, wi) {
   return `${a.parts[Math.floor(at / T)]}, ${((at % T) * 0.2).toFixed(1)} s`;
 }
 
-function show(source, edited) {
+function show(source, edited, keepTime = false) {
   state.source = source;
   state.edited = edited;
   const pairs = [[views[0], source], [views[1], edited]];
@@ -283,7 +289,7 @@ function show(source, edited) {
   }
   $("views").className = edited ? "" : "single";
   $("scrub").max = Math.max(0, source.frames - 1);
-  state.t = 0;
+  if (!keepTime) state.t = 0;
   state.dirty = true;
   $("dlBvh").disabled = $("dlGlb").disabled = $("dlJson").disabled = false;
   $("dlEditBvh").disabled = $("dlEditGlb").disabled = $("dlEditJson").disabled = !edited;
@@ -302,6 +308,7 @@ function setBusy(b) {
   state.busy = b;
   $("generate").disabled = $("variations").disabled = $("timelineBtn").disabled = b || !state.ready;
   $("editBtn").disabled = b || !state.ready || !state.source;
+  $("liveBtn").disabled = !state.ready || (b && !state.live);
   $("cancel").disabled = !b;
 }
 
@@ -543,6 +550,60 @@ async function longMotion() {
   });
 }
 
+// ---- live: the motion keeps playing; while the playhead is in the last window,
+// the next is inpainted from that window's last 2 s under the prompt box's text
+// and joined on (web/live.js). The buffer keeps its last 60 s.
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+async function live() {
+  if (state.live) {
+    state.live.stop = true;
+    if (state.abort) state.abort.abort();
+    return;
+  }
+  if (state.busy) return;
+  const first = request();
+  if (!first.prompt) return needPrompt();
+  state.live = { stop: false };
+  $("liveBtn").textContent = "Stop live";
+  $("liveBtn").setAttribute("aria-pressed", "true");
+  let made = 0;
+  await task("Starting live…", async () => {
+    let buf = await generator.generate({ ...first, frames: LIVE.window }, runOptions());
+    showPicks(null);
+    state.shown = null;
+    clearUrl();
+    show(buf, null);
+    state.playing = true;
+    $("sourceTitle").textContent = "Live: " + first.prompt;
+    let total = buf.frames;
+    for (made = 1; !state.live.stop; made++) {
+      // One window ahead: wait until the playhead is in the buffer's last window.
+      while (!state.live.stop && buf.frames - state.t > LIVE.window - LIVE.overlap) await sleep(100);
+      if (state.live.stop) break;
+      const prompt = $("prompt").value.trim() || first.prompt;
+      const t0 = performance.now();
+      const r = { prompt, source: liveSource(buf), keep: { frames: [[0, LIVE.overlap]], parts: [] }, steps: first.steps, guidance: first.guidance, seed: first.seed + made, foot_lock: first.foot_lock };
+      const next = await generator.inpaint(r, { signal: runOptions().signal });
+      const took = (performance.now() - t0) / 1000;
+      const joined = liveJoin(buf, next);
+      buf = joined.motion;
+      total += next.frames - LIVE.overlap;
+      const t = Math.max(0, state.t - joined.dropped);
+      show(buf, null, true);
+      state.t = t;
+      $("sourceTitle").textContent = "Live: " + prompt;
+      status(`Live: window ${made + 1} (“${prompt}”), ${(total / 20).toFixed(1)} s so far; the last 7.8 s took ${took.toFixed(1)} s to make.`);
+    }
+  });
+  const stopped = state.live.stop;
+  state.live = null;
+  $("liveBtn").textContent = "Play live";
+  $("liveBtn").setAttribute("aria-pressed", "false");
+  setBusy(false);
+  if (stopped && $("status").className !== "error") status(`Live stopped after ${made} windows; the motion on screen can be downloaded or edited.`);
+}
+
 // The words of the prompt for re-weighting; an error (the worker's or the
 // tokenizer's) empties the list and says why beside it.
 async function updateWords() {
@@ -576,6 +637,7 @@ $("generate").onclick = generate;
 $("variations").onclick = variations;
 $("editBtn").onclick = edit;
 $("timelineBtn").onclick = longMotion;
+$("liveBtn").onclick = live;
 $("bvhFile").onchange = () => { const f = $("bvhFile").files[0]; if (f) openBvh(f); $("bvhFile").value = ""; };
 // A BVH dropped on the views opens as the source.
 $("views").addEventListener("dragover", (e) => { e.preventDefault(); $("views").classList.add("dragover"); });

@@ -6,7 +6,9 @@
 //     frames, 50 steps, CPU backend unless QUERY says otherwise): time to the model
 //     being ready, the generation as the page reports it, and the first motion;
 //   second visit: open it again in the same profile (its caches warm): the same;
-//   again: press Generate once more (a steady-state generation).
+//   again: press Generate once more (a steady-state generation);
+//   live: press "Play live" and read how long windows 2-6 (7.8 s of new motion each)
+//     took to make while the one before played.
 // Several labels in one run compare builds side by side on the same machine.
 import { serveWeb, launch } from "./page.mjs";
 
@@ -48,7 +50,17 @@ for (const { label, dir, query } of specs) {
     await page.waitForFunction((s) => document.getElementById("status").textContent !== s, second.status);
     await generated(page);
     const again = reported(await page.textContent("#status"));
-    results.push({ label, dir, query, backend: await page.textContent("#backend"), first, second, again_generate_s: again });
+    // "Live: window 3 (…), 25.4 s so far; the last 7.8 s took 5.2 s to make." → 5.2
+    await page.click("#liveBtn");
+    const live = [];
+    for (let k = 2; k <= 6; k++) {
+      await page.waitForFunction((k) => new RegExp(`^Live: window ${k} `).test(document.getElementById("status").textContent) || document.getElementById("status").className === "error", k, { timeout: 600_000 });
+      const text = await page.textContent("#status");
+      if (!/^Live/.test(text)) throw new Error(text);
+      live.push(Number(/took ([\d.]+) s to make/.exec(text)[1]));
+    }
+    await page.click("#liveBtn");
+    results.push({ label, dir, query, backend: await page.textContent("#backend"), first, second, again_generate_s: again, live_window_s: live });
   } catch (e) {
     results.push({ label, dir, query, error: e.message });
   } finally {

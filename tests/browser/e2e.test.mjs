@@ -217,7 +217,7 @@ test("page fixes and variations: the edit keeps the shown source, the link carri
 function webCopy() {
   const dir = mkdtempSync(join(tmpdir(), "salad-page-"));
   const web = join(root, "web");
-  for (const f of ["index.html", "app.js", "style.css", "sw.js", "shell.js"]) copyFileSync(join(web, f), join(dir, f));
+  for (const f of ["index.html", "app.js", "live.js", "style.css", "sw.js", "shell.js"]) copyFileSync(join(web, f), join(dir, f));
   symlinkSync(join(web, "pkg"), join(dir, "pkg"));
   mkdirSync(join(dir, "model"));
   for (const f of readdirSync(join(web, "model"))) {
@@ -495,6 +495,33 @@ test("a user's BVH, keep-and-regenerate, the exact mirror and a long motion", { 
       assert.match(await page.textContent("#sourceTitle"), /walks forward → a person turns around/);
       await page.click("#generate");
       await statusIs(page, /^Generated [\d.]+ s of motion/);
+    });
+
+    await t.test("live: the motion goes on, a new prompt takes over at the next window, stop keeps it", async () => {
+      await page.selectOption("#speed", "2");
+      await page.fill("#prompt", "a person walks forward");
+      await page.click("#liveBtn");
+      assert.equal(await page.getAttribute("#liveBtn", "aria-pressed"), "true");
+      await statusIs(page, /^Live: window 2 \(“a person walks forward”\)/);
+      assert.ok(await page.isDisabled("#generate"), "other runs wait while live");
+      assert.ok(await page.isEnabled("#liveBtn"));
+      await page.fill("#prompt", "a person runs forward");
+      // The window being made when the prompt changed keeps the old one; a later one takes the new.
+      await statusIs(page, /^Live: window \d+ \(“a person runs forward”\)/);
+      const [, k, secs] = /^Live: window (\d+) .*?, ([\d.]+) s so far/.exec(await page.textContent("#status"));
+      assert.ok(Number(k) >= 3, `window ${k}`);
+      assert.equal(Number(secs), Number((9.8 + 7.8 * (Number(k) - 1)).toFixed(1)), "each window adds 7.8 s after its 2 s overlap");
+      assert.match(await page.textContent("#sourceTitle"), /^Live: a person runs forward/);
+      // The playhead keeps moving while the next window is made.
+      const t1 = await page.textContent("#time");
+      await page.waitForFunction((t) => document.getElementById("time").textContent !== t, t1, { timeout: 30_000 });
+      await page.click("#liveBtn");
+      await statusIs(page, /^Live stopped after \d+ windows/);
+      assert.equal(await page.textContent("#liveBtn"), "Play live");
+      assert.ok(await page.isEnabled("#generate"));
+      const back = parseBvh(await downloadText(page, "#dlBvh"));
+      assert.ok(back.frames >= 196 + 2 * 156, `${back.frames} frames: three windows joined`);
+      await page.selectOption("#speed", "1");
     });
     assert.deepEqual(errors, [], "no uncaught errors");
   } finally {
