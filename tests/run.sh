@@ -73,7 +73,7 @@ need "$(count /tmp/salad-npm-tests.log '^# pass [0-9]+')" 8 "npm package tests"
 # offline from the caches, a new bundle replacing the cached one, share links with bad values.
 echo "== page end-to-end tests (playwright-core, /usr/bin/chromium)"
 node --test tests/browser/e2e.test.mjs 2>&1 | tee /tmp/salad-e2e-tests.log
-need "$(count /tmp/salad-e2e-tests.log '^# pass [0-9]+')" 17 "page tests"
+need "$(count /tmp/salad-e2e-tests.log '^# pass [0-9]+')" 18 "page tests"
 echo "screenshots: target/e2e/page.png, target/e2e/page-390.png"
 
 if [ "${SALAD_BENCH:-0}" = 1 ]; then

@@ -290,6 +290,7 @@ function show(source, edited, keepTime = false) {
   $("views").className = edited ? "" : "single";
   $("scrub").max = Math.max(0, source.frames - 1);
   if (!keepTime) state.t = 0;
+  keepBand();
   state.dirty = true;
   $("dlBvh").disabled = $("dlGlb").disabled = $("dlJson").disabled = false;
   $("dlEditBvh").disabled = $("dlEditGlb").disabled = $("dlEditJson").disabled = !edited;
@@ -463,6 +464,22 @@ function keepSpec(frames) {
   }
   return keep;
 }
+
+// The kept span on the playback bar while inpainting is chosen; the two buttons set
+// its ends from the playhead, on the latent's 0.2 s steps.
+function keepBand() {
+  const n = frames(), bar = $("scrub"), [from, to] = [$("keepFrom").value, $("keepTo").value];
+  if (!n || $("editKind").value !== "inpaint" || (from === "" && to === "")) {
+    bar.style.background = "";
+    bar.removeAttribute("aria-valuetext");
+    return;
+  }
+  const pct = (f) => Math.max(0, Math.min(100, (100 * f) / Math.max(1, n - 1)));
+  const a = pct(Number(from || 0) * 20), b = pct(to === "" ? n : Number(to) * 20);
+  bar.style.background = `linear-gradient(to right, transparent ${a}%, #8ab4f8 ${a}%, #8ab4f8 ${b}%, transparent ${b}%)`;
+  bar.setAttribute("aria-valuetext", `frame ${Math.round(state.t)}; kept ${from || 0} to ${to === "" ? (n / 20).toFixed(1) : to} s`);
+}
+const playheadSeconds = () => ((Math.round(state.t / 4) * 4) / 20).toFixed(1);
 
 // Keep parts and frames of the motion on screen and regenerate the rest under a prompt.
 async function inpaint() {
@@ -656,7 +673,11 @@ $("play").onclick = () => {
 };
 $("scrub").oninput = () => { state.t = Number($("scrub").value); state.dirty = true; };
 $("speed").onchange = () => { state.speed = Number($("speed").value); };
-$("editKind").onchange = () => { for (const d of document.querySelectorAll(".edit-kind")) d.hidden = d.dataset.kind !== $("editKind").value; };
+$("editKind").onchange = () => { for (const d of document.querySelectorAll(".edit-kind")) d.hidden = d.dataset.kind !== $("editKind").value; keepBand(); };
+$("keepFromHere").onclick = () => { $("keepFrom").value = playheadSeconds(); keepBand(); };
+$("keepToHere").onclick = () => { $("keepTo").value = playheadSeconds(); keepBand(); };
+$("keepClear").onclick = () => { $("keepFrom").value = $("keepTo").value = ""; keepBand(); };
+$("keepFrom").oninput = $("keepTo").oninput = keepBand;
 $("reweightScale").oninput = () => { $("reweightScaleOut").textContent = $("reweightScale").value; };
 $("prompt").addEventListener("change", () => state.ready && updateWords());
 $("dlBvh").onclick = () => guard(() => download(slug() + ".bvh", toBvh(state.source), "text/plain"));

@@ -446,6 +446,26 @@ test("a user's BVH, keep-and-regenerate, the exact mirror and a long motion", { 
       assert.match(await page.textContent("#status"), /kept/i);
     });
 
+    await t.test("the kept seconds are set from the playhead and shown on the bar", async () => {
+      await page.click("#play"); // pause
+      const seek = (f) => page.evaluate((f) => { const s = document.getElementById("scrub"); s.value = String(f); s.dispatchEvent(new Event("input")); }, f);
+      await seek(9);
+      await page.click("#keepFromHere");
+      assert.equal(await page.inputValue("#keepFrom"), "0.4", "frame 9 rounds to the latent's step at 0.4 s");
+      await seek(30);
+      await page.click("#keepToHere");
+      assert.equal(await page.inputValue("#keepTo"), "1.6");
+      assert.match(await page.getAttribute("#scrub", "style"), /linear-gradient/);
+      assert.match(await page.getAttribute("#scrub", "aria-valuetext"), /kept 0\.4 to 1\.6 s/);
+      await page.click("#editBtn");
+      await statusIs(page, /^Inpainted/);
+      assert.match(await page.textContent("#status"), /0\.4-1\.6 s/);
+      await page.click("#keepClear");
+      assert.equal(await page.inputValue("#keepFrom"), "");
+      assert.doesNotMatch((await page.getAttribute("#scrub", "style")) || "", /gradient/);
+      await page.click("#play");
+    });
+
     await t.test("the exact mirror", async () => {
       await page.selectOption("#editKind", "reflect");
       await page.click("#editBtn");
