@@ -14,6 +14,8 @@ need() { [ "$1" -ge "$2" ] || { echo "$3: $1 passed, expected at least $2" >&2; 
 echo "== formatting and lints"
 cargo fmt --all --check
 cargo clippy --workspace --all-targets -- -D warnings
+# The GPU backend of the native commands (`--features gpu`, `--backend wgpu`) builds.
+cargo check -p salad --features gpu --bins
 
 # The test build first: it builds the command line too, with the features the
 # tests resolve (a separate `cargo run` would build burn a second time).

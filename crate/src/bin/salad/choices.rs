@@ -3,11 +3,14 @@
 
 use clap::ValueEnum;
 
-/// The CPU backend a command runs on.
+/// The backend a command runs on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Backend {
     Flex,
     Ndarray,
+    /// burn's wgpu on the default adapter (built with `--features gpu`).
+    #[cfg(feature = "gpu")]
+    Wgpu,
 }
 
 impl Backend {
@@ -16,6 +19,8 @@ impl Backend {
             Backend::Flex => burn::tensor::Device::flex(),
             #[allow(deprecated)]
             Backend::Ndarray => burn::tensor::Device::ndarray(),
+            #[cfg(feature = "gpu")]
+            Backend::Wgpu => burn::tensor::Device::wgpu(burn::tensor::DeviceKind::DefaultDevice),
         }
     }
 }

@@ -1,7 +1,7 @@
 //! `train-evaluator` and `evaluate`: the project's text-motion evaluator and
 //! the paper's metrics on the held-out split, for real and generated motion.
 
-use super::choices::Split as SplitArg;
+use super::choices::{Backend, Split as SplitArg};
 use crate::error::{io, CliError};
 use burn::tensor::Device;
 use clap::Args;
@@ -43,6 +43,9 @@ pub struct TrainEvalArgs {
     /// Continue from the run folder's last checkpoint.
     #[arg(long)]
     pub resume: bool,
+    /// Where the evaluator trains (the caption embeddings are made on the CPU first).
+    #[arg(long, value_enum, default_value_t = Backend::Flex)]
+    pub backend: Backend,
 }
 
 /// Captions and their sentence embeddings, one row per distinct caption.
@@ -107,7 +110,7 @@ pub fn train_evaluator(a: TrainEvalArgs) -> Result<(), CliError> {
     std::fs::write(&cfg_path, serde_json::to_vec_pretty(&cfg).unwrap()).map_err(io(&cfg_path))?;
     println!("training the evaluator ({} labels: {}) for {} steps", classes.len(), classes.join(", "), a.steps);
     let run = Run::new(&a.out).resume(a.resume).observer(Progress::new(a.steps));
-    let best = train(&device.autodiff(), &cfg, &train_clips, &val_clips, &s.table, run)?;
+    let best = train(&a.backend.device().autodiff(), &cfg, &train_clips, &val_clips, &s.table, run)?;
     println!(
         "best validation: R-precision top-1 {:.3}, top-3 {:.3}, label accuracy {:.3}",
         best.r_precision_top1, best.r_precision_top3, best.label_accuracy
