@@ -1,6 +1,6 @@
 //! The BVH reader (crate/src/bvh/parse.rs) against `bvh_anim`, the crate it
 //! replaced, on files of every BVH rig in `../shared/data` and in the synthetic
-//! `tests/fixtures/mocap-tree`: the same joints, offsets, channels, end sites
+//! tree of `tests/common/mocap_tree.rs`: the same joints, offsets, channels, end sites
 //! and values, so the dataset reads as before.
 
 #![cfg(not(target_arch = "wasm32"))]

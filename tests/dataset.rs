@@ -208,18 +208,19 @@ fn every_action_family_has_real_clips_that_pass_its_checks() {
     }
 }
 
-/// The committed synthetic tree is what its generator writes (`SALAD_WRITE_FIXTURES=1`
-/// rewrites it after a change to tests/common/mocap_tree.rs).
+/// The page test's BVH is the synthetic tree's iClone file as its generator writes it
+/// (`SALAD_WRITE_FIXTURES=1` rewrites it after a change to tests/common/mocap_tree.rs).
 #[test]
 fn fixture_tree_is_what_its_generator_writes() {
-    let dir = common::mocap_tree::dir();
+    let (rel, committed) = common::mocap_tree::PAGE_BVH;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(committed);
+    let bytes = common::mocap_tree::files().into_iter().find(|(r, _)| r == rel).expect("the file in the tree").1;
     if std::env::var_os("SALAD_WRITE_FIXTURES").is_some() {
-        common::mocap_tree::write(&dir);
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(&path, &bytes).unwrap();
     }
-    for (rel, bytes) in common::mocap_tree::files() {
-        let on_disk = std::fs::read(dir.join(&rel)).unwrap_or_default();
-        assert!(on_disk == bytes, "{rel} differs from its generator: run with SALAD_WRITE_FIXTURES=1");
-    }
+    let on_disk = std::fs::read(&path).unwrap_or_default();
+    assert!(on_disk == bytes, "{committed} differs from its generator: run with SALAD_WRITE_FIXTURES=1");
 }
 
 /// The whole builder on the synthetic tree: every source and rig, the short clip padded,

@@ -98,7 +98,7 @@ fn cmu_asf_rigs() {
     check("cmu/bvh/75_17.bvh.gz", "cmu-asf-named", Some(60.0));
 }
 
-/// Every source rig on the repository's synthetic tree (`tests/fixtures/mocap-tree`, a
+/// Every source rig on the repository's synthetic tree (`tests/common/mocap_tree.rs`, a
 /// made-up walk per rig): these checks run without the shared data too.
 #[test]
 fn every_rig_of_the_fixture_tree() {

@@ -377,7 +377,7 @@ test("a user's BVH, keep-and-regenerate, the exact mirror and a long motion", { 
     page.on("pageerror", (e) => errors.push(e.message));
     await page.goto(server.url + "?steps=2&seconds=2&seed=5&sw=0");
     await ready(page);
-    const bvh = join(root, "tests/fixtures/mocap-tree/cmu/iclone-bvh/92_01.bvh.gz");
+    const bvh = join(root, "tests/fixtures/bvh/92_01.bvh.gz");
 
     await t.test("an unreadable file is told and changes nothing", async () => {
       await page.setInputFiles("#bvhFile", { name: "broken.bvh", mimeType: "text/plain", buffer: Buffer.from("HIERARCHY\nROOT x\n{ nonsense") });

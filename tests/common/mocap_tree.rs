@@ -1,4 +1,4 @@
-//! A synthetic stand-in for `../shared/data` (`tests/fixtures/mocap-tree`): the
+//! A synthetic stand-in for `../shared/data` (written under cargo's temporary folder): the
 //! same folder layout and label files, with one short walk per rig written in
 //! each source's format — Bandai Namco BVH (six channels on every joint), CMU
 //! BVH on the MotionBuilder and both ASF-derived rigs, CMU and HDM05 ASF/AMC,
@@ -440,10 +440,21 @@ pub fn files() -> Vec<(String, Vec<u8>)> {
     out
 }
 
-/// The committed tree.
+/// The tree, written once per test process under cargo's temporary folder (nothing of
+/// it is committed: its Bandai Namco part has the shared data's layout and names).
 pub fn dir() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/mocap-tree")
+    static DIR: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("mocap-tree-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        write(&d);
+        d
+    })
+    .clone()
 }
+
+/// The one file of the tree that is committed, for the page's end-to-end test (a user's BVH).
+pub const PAGE_BVH: (&str, &str) = ("cmu/iclone-bvh/92_01.bvh.gz", "tests/fixtures/bvh/92_01.bvh.gz");
 
 /// Writes the tree into `root`.
 pub fn write(root: &Path) {
