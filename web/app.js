@@ -3,7 +3,7 @@
 // motions from a timeline, downloads and share links.
 import init, { Renderer, toBvh, toGlb, toJson } from "./pkg/salad.js";
 import { WorkerGenerator } from "./pkg/worker-client.js";
-import { LIVE, liveSource, liveJoin } from "./live.js";
+import { LIVE, liveSource, liveJoin, noAttention } from "./live.js";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
@@ -447,8 +447,7 @@ async function editCapture() {
 function inpaintSource() {
   const m = state.source, max = generator.limits.max_frames;
   if (m.frames <= max) return { m, cropped: false };
-  const attention = { words: [], parts: [], frames: 0, data: new Float32Array(0) };
-  const crop = { fps: m.fps, frames: max, joints: m.joints.slice(0, max * 66), features: m.features.slice(0, max * 263), attention };
+  const crop = { fps: m.fps, frames: max, joints: m.joints.slice(0, max * 66), features: m.features.slice(0, max * 263), attention: noAttention() };
   return { m: crop, cropped: true };
 }
 

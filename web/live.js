@@ -5,7 +5,8 @@
 
 // Frames of a window, of its kept overlap with the one before, and of the buffer at most.
 export const LIVE = { window: 196, overlap: 40, keep: 1200 };
-const noAttention = () => ({ words: [], parts: [], frames: 0, data: new Float32Array(0) });
+// The attention of a motion not generated from one prompt (a capture, a crop, a join).
+export const noAttention = () => ({ words: [], parts: [], frames: 0, data: new Float32Array(0) });
 
 // The next window's source: the buffer's last 2 s, then its last pose held (the
 // held frames are regenerated; only the kept 2 s are read).

@@ -115,7 +115,7 @@ fn vae_step(steps: usize) -> (f64, f64) {
     let secs = median_s(steps, || {
         let grads = if engine {
             let n = 64 * 16 * vae.body_parts() * cfg.latent_dim;
-            let eps: Vec<f32> = (0..n).map(|_| rng.sample(rand_distr::StandardNormal)).collect();
+            let eps = salad::vae::model::posterior_noise(n, &mut rng);
             let batch = VaeBatch { x: &xs, batch: 64, frames: 64, eps: &eps, dropout_seed: rng.random() };
             salad::backprop::vae::loss_and_grads(&vae, &batch, &weights, 22, &Device::flex()).expect("batch").1
         } else {

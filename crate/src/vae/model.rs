@@ -173,11 +173,15 @@ impl Vae {
     /// (on the host, so that a seed gives the same ε on every backend).
     pub fn sample(&self, mu: Tensor<4>, logvar: Tensor<4>, rng: &mut impl Rng) -> Tensor<4> {
         let dims = mu.dims();
-        let n = dims.iter().product();
-        let eps: Vec<f32> = (0..n).map(|_| StandardNormal.sample(rng)).collect();
-        let eps = Tensor::from_data(TensorData::new(eps, dims), &mu.device());
+        let eps = Tensor::from_data(TensorData::new(posterior_noise(dims.iter().product(), rng), dims), &mu.device());
         reparameterize(mu, logvar, eps)
     }
+}
+
+/// The ε of [`Vae::sample`]: `n` standard normal draws from `rng`, in the order every
+/// training step (burn's and the hand-written one) takes them.
+pub fn posterior_noise(n: usize, rng: &mut impl Rng) -> Vec<f32> {
+    (0..n).map(|_| StandardNormal.sample(rng)).collect()
 }
 
 /// `μ + ε · exp(log σ² / 2)`.

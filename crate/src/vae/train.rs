@@ -13,7 +13,6 @@ use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::rngs::ChaCha8Rng;
 use rand::RngExt;
-use rand_distr::{Distribution as _, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use super::eval::{validate, ValStats};
@@ -325,9 +324,9 @@ impl Task for VaeTask<'_> {
         let (b, w, dim) = (self.cfg.batch_size, self.cfg.window, self.normalizer.dim());
         let x = self.sampler.batch(rng, b, self.normalizer);
         if self.hand {
-            // The posterior noise in the order `Vae::sample` draws it, then the dropout seed.
+            // The posterior noise as `Vae::sample` draws it, then the dropout seed.
             let n = b * (w / super::TIME_DOWNSAMPLE) * model.body_parts() * model.config.latent_dim;
-            let eps: Vec<f32> = (0..n).map(|_| StandardNormal.sample(rng)).collect();
+            let eps = super::model::posterior_noise(n, rng);
             let batch =
                 crate::backprop::vae::VaeBatch { x: &x, batch: b, frames: w, eps: &eps, dropout_seed: rng.random() };
             return Ok(crate::backprop::vae::loss_and_grads(model, &batch, &self.cfg.loss, JOINTS, &Device::flex())?);
