@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Builds the browser product:
-#   web/pkg     the wasm module (wasm-pack --target web) with salad-web/worker's two files
+#   web/pkg     the model's wasm module (cargo for wasm32, then wasm-bindgen --target web)
+#               with salad-web/worker's two files, and the page's own module
+#               (salad_view*: the renderer and the exports, without the model)
 #   target/npm  the npm package: the same module, its entries (index.js for browsers and
 #               bundlers, node.mjs for Node), types, package.json with an exports map, README
 #   web/shell.js the files the page's service worker (web/sw.js) keeps, and their version
@@ -12,11 +14,22 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 profile=${SALAD_WASM_PROFILE:---release}
-command -v wasm-pack >/dev/null || { echo "wasm-pack is missing: bash scripts/install-tools.sh" >&2; exit 1; }
+command -v wasm-bindgen >/dev/null || { echo "wasm-bindgen is missing: bash scripts/install-tools.sh" >&2; exit 1; }
+case "$profile" in
+  --release) cargo_profile=(--release); out=release ;;
+  --dev) cargo_profile=(); out=debug ;;
+  *) echo "SALAD_WASM_PROFILE must be --release or --dev, not $profile" >&2; exit 1 ;;
+esac
 
+# The cdylib for wasm32, then its JavaScript bindings (no wasm-opt: see crate/Cargo.toml).
 echo "== wasm ($profile)"
-wasm-pack build crate "$profile" --mode no-install --target web --out-dir ../web/pkg --out-name salad -- --no-default-features
-rm -f web/pkg/.gitignore web/pkg/package.json web/pkg/README.md
+cargo build -p salad --lib --target wasm32-unknown-unknown --no-default-features "${cargo_profile[@]}"
+rm -rf web/pkg
+wasm-bindgen --target web --out-dir web/pkg --out-name salad "${CARGO_TARGET_DIR:-target}/wasm32-unknown-unknown/$out/salad.wasm"
+# The page's module: the same crate without the model (crate/view), so only the workers
+# instantiate the model's.
+cargo build -p salad-view --target wasm32-unknown-unknown "${cargo_profile[@]}"
+wasm-bindgen --target web --out-dir web/pkg --out-name salad_view "${CARGO_TARGET_DIR:-target}/wasm32-unknown-unknown/$out/salad_view.wasm"
 cp web/npm/worker.js web/npm/worker-client.js web/npm/worker-client.d.ts web/pkg/
 
 # The package is the page's module plus its entries. The web target's glue finds
@@ -26,6 +39,7 @@ echo "== npm package -> target/npm"
 rm -rf target/npm
 mkdir -p target/npm
 cp -r web/pkg/. target/npm/
+rm -f target/npm/salad_view*
 cp web/npm/README.md web/npm/index.js web/npm/index.d.ts web/npm/node.mjs target/npm/
 node -e '
 const fs = require("fs");

@@ -11,13 +11,13 @@ bash scripts/text-encoder/setup.sh
 [ "${SALAD_BROWSER:-1}" != 0 ] || { echo "(SALAD_BROWSER=0: the browser toolchain is not installed)"; exit 0; }
 echo "== browser toolchain"
 rustup target add wasm32-unknown-unknown
-# wasm-bindgen-cli must equal the crate's wasm-bindgen (=0.2.130 in crate/Cargo.toml).
+# wasm-bindgen-cli must equal the crate's wasm-bindgen (=0.2.130 in crate/Cargo.toml); it makes
+# the page's JavaScript bindings and runs the browser tests (wasm-bindgen-test-runner).
 WBG=0.2.130
 if ! wasm-bindgen --version 2>/dev/null | grep -q "$WBG"; then
   # Not --locked: its lock file pins a webpki-roots release the index no longer serves.
   cargo install wasm-bindgen-cli --version "$WBG"
 fi
-command -v wasm-pack >/dev/null || cargo install wasm-pack
 if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; then
   SUDO=""; [ "$(id -u)" = 0 ] || SUDO=sudo
   $SUDO apt-get update

@@ -508,6 +508,87 @@ fn inpainting_keeps_the_chosen_tokens_and_refuses_bad_keep_sets() {
     assert!(m.generate(&req("a person walks"), &mut none()).is_ok());
 }
 
+/// A source longer than one window is inpainted window after window: kept frames
+/// and parts in every window come out as the source, a window with nothing to
+/// regenerate is the source as it is, progress counts every window's steps, the
+/// same seed gives the same motion, and a source past the longest is an error.
+#[test]
+fn long_sources_are_inpainted_in_windows() {
+    let Some(_) = common::text_encoder() else { return };
+    use salad::pipeline::{window_spans, InpaintRequest, Keep};
+    let m = model();
+    // 12 s of source: 60 latent tokens, windows [0, 49) and [39, 60).
+    assert_eq!(window_spans(60, 10, 49), vec![[0, 49], [39, 60]]);
+    let z = burn::tensor::Tensor::<4>::random(
+        [1, 60, 7, m.vae.config.latent_dim],
+        burn::tensor::Distribution::Normal(0.0, 1.0),
+        &m.device(),
+    );
+    let generate = GenerateRequest { frames: 240, steps: 3, ..req("a person sits down") };
+    let run = |keep: Keep, progress: &mut dyn salad::pipeline::Progress| {
+        let r = InpaintRequest { generate: generate.clone(), keep };
+        m.run(m.start_inpaint(z.clone(), &r)?, progress).map(|mut l| l.remove(0))
+    };
+    let diff = |a: burn::tensor::Tensor<4>, b: burn::tensor::Tensor<4>| -> f32 { (a - b).abs().max().into_scalar() };
+    let tokens = |t: &burn::tensor::Tensor<4>, a: usize, n: usize| t.clone().narrow(1, a, n);
+    // The first and last 2 s kept: tokens 0-9 and 50-59, the latter in the second window.
+    let ends = Keep { frames: vec![[0, 40], [200, 240]], ..Keep::default() };
+    let mut seen = Vec::new();
+    let out = run(ends.clone(), &mut |d: usize, t: usize| {
+        seen.push((d, t));
+        true
+    })
+    .unwrap();
+    assert_eq!(out.z.dims(), [1, 60, 7, m.vae.config.latent_dim]);
+    assert_eq!(seen.len(), 6, "two windows of 3 steps: {seen:?}");
+    assert_eq!(*seen.last().unwrap(), (6, 6));
+    assert!(diff(tokens(&out.z, 0, 10), tokens(&z, 0, 10)) < 1e-6, "kept start");
+    assert!(diff(tokens(&out.z, 50, 10), tokens(&z, 50, 10)) < 1e-6, "kept end, in the second window");
+    assert!(diff(tokens(&out.z, 10, 40), tokens(&z, 10, 40)) > 1e-2, "the middle is regenerated");
+    assert_eq!(out.heat.dims()[0], 60 * 7, "the heat map covers every token");
+    let again = run(ends, &mut none()).unwrap();
+    assert_eq!(diff(again.z, out.z.clone()), 0.0, "same seed, same motion");
+    // Kept legs hold in both windows.
+    let legs = run(Keep { parts: vec!["legs".into()], ..Keep::default() }, &mut none()).unwrap();
+    assert!(diff(legs.z.clone().narrow(2, 1, 2), z.clone().narrow(2, 1, 2)) < 1e-6, "kept legs over 12 s");
+    assert!(diff(legs.z.narrow(1, 49, 11).narrow(2, 4, 2), z.clone().narrow(1, 49, 11).narrow(2, 4, 2)) > 1e-2);
+    // The first window all kept: it is the source as it is; only the second runs.
+    let mut steps = 0;
+    let most = run(Keep { frames: vec![[0, 200]], ..Keep::default() }, &mut |_: usize, _: usize| {
+        steps += 1;
+        true
+    })
+    .unwrap();
+    assert_eq!(steps, 4, "one call for the copied window, three for the other");
+    assert!(diff(tokens(&most.z, 0, 50), tokens(&z, 0, 50)) < 1e-6);
+    assert!(diff(tokens(&most.z, 50, 10), tokens(&z, 50, 10)) > 1e-2);
+    // The whole pipeline: the decoded motion has the source's length.
+    let motion = m
+        .inpaint(
+            z.clone(),
+            &InpaintRequest { generate: generate.clone(), keep: Keep { frames: vec![[0, 40]], ..Keep::default() } },
+            &mut none(),
+        )
+        .unwrap();
+    assert_eq!(motion.frames, 240);
+    assert_eq!(motion.attention.frames, 60);
+    // Past the longest (120 s) is an error naming it; the generator is usable after.
+    let n = m.limits.max_long_frames / 4 + 1;
+    let huge = burn::tensor::Tensor::<4>::zeros([1, n, 7, m.vae.config.latent_dim], &m.device());
+    let r = InpaintRequest {
+        generate: GenerateRequest { frames: 4 * n, ..generate.clone() },
+        keep: Keep { frames: vec![[0, 40]], ..Keep::default() },
+    };
+    let e = m.start_inpaint(huge, &r).err().expect("too long").to_string();
+    assert!(e.contains("at most 120.0 s"), "{e}");
+    let r = InpaintRequest {
+        generate: GenerateRequest { frames: 242, ..generate.clone() },
+        keep: Keep { frames: vec![[0, 40]], ..Keep::default() },
+    };
+    assert!(m.start_inpaint(z.clone(), &r).err().expect("not a multiple of 4").to_string().contains("multiple of 4"));
+    assert!(m.generate(&req("a person walks"), &mut none()).is_ok());
+}
+
 /// A timeline longer than one window comes out whole and the same twice,
 /// with progress over every window; bad timelines are errors.
 #[test]

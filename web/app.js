@@ -1,7 +1,8 @@
 // The page: controls, the worker that runs the model, two three-d views played in sync,
 // the cross-attention heat map linked to the playhead, a user's BVH as a source, long
 // motions from a timeline, downloads and share links.
-import init, { Renderer, toBvh, toGlb, toJson } from "./pkg/salad.js";
+// The page's own module: the renderer and the exports; the model's runs in the workers only.
+import init, { Renderer, toBvh, toGlb, toJson } from "./pkg/salad_view.js";
 import { WorkerGenerator } from "./pkg/worker-client.js";
 import { LIVE, liveSource, liveJoin, noAttention } from "./live.js";
 
@@ -430,7 +431,7 @@ function editTitle(e) {
 async function editCapture() {
   const prompt = $("prompt").value.trim();
   if (!prompt) return status("Describe the motion in the prompt box first (e.g. “a person walks forward”): the edit finds its noise under that description.", true);
-  const { m, cropped } = inpaintSource();
+  const { m, cropped } = sourceUpTo(generator.limits.max_frames);
   const r = { prompt, source: m, steps: Number($("steps").value), guidance: Number($("guidance").value), seed: Number($("seed").value), foot_lock: $("footLock").checked, edit: editSpec() };
   await task("Inverting, then editing…", async () => {
     const res = await generator.edit(r, runOptions());
@@ -442,10 +443,10 @@ async function editCapture() {
   });
 }
 
-// The source of an inpainting: the motion on screen, its first 9.8 s (the model's
-// longest) when it is longer.
-function inpaintSource() {
-  const m = state.source, max = generator.limits.max_frames;
+// The source of an edit: the motion on screen, its first `max` frames when it is longer
+// (the attention edits take one window, 9.8 s; inpainting runs windows up to 120 s).
+function sourceUpTo(max) {
+  const m = state.source;
   if (m.frames <= max) return { m, cropped: false };
   const crop = { fps: m.fps, frames: max, joints: m.joints.slice(0, max * 66), features: m.features.slice(0, max * 263), attention: noAttention() };
   return { m: crop, cropped: true };
@@ -485,7 +486,8 @@ async function inpaint() {
   if (!state.source) return status("Generate a motion or open a BVH file first: inpainting keeps parts of it.", true);
   const prompt = $("inpaintPrompt").value.trim();
   if (!prompt) return status("Type a prompt for the parts to regenerate, e.g. “a person waves with both hands”.", true);
-  const { m, cropped } = inpaintSource();
+  const longest = generator.limits.max_long_frames;
+  const { m, cropped } = sourceUpTo(longest);
   const keep = keepSpec(m.frames);
   const r = { prompt, source: m, keep, steps: Number($("steps").value), guidance: Number($("guidance").value), seed: Number($("seed").value), foot_lock: $("footLock").checked };
   await task("Inpainting…", async () => {
@@ -494,7 +496,7 @@ async function inpaint() {
     show(m, edited);
     const what = [keep.parts.length ? keep.parts.join(", ") : "", keep.frames.length ? `${keep.frames[0][0] / 20}-${keep.frames[0][1] / 20} s` : ""].filter(Boolean).join(" and ");
     $("editedTitle").textContent = `Kept ${what}; the rest: ${prompt}`;
-    status(`Inpainted (left: source, right: the kept ${what} with the rest regenerated)${cropped ? "; the source's first 9.8 s, the model's longest" : ""}.`);
+    status(`Inpainted (left: source, right: the kept ${what} with the rest regenerated)${cropped ? `; the source's first ${longest / 20} s, the longest inpainting` : ""}.`);
   });
 }
 
@@ -526,7 +528,8 @@ async function openBvh(file) {
     clearUrl();
     show(motion, null);
     $("sourceTitle").textContent = `Your motion: ${file.name}`;
-    const long = motion.frames > generator.limits.max_frames ? "; inpainting uses its first 9.8 s" : "";
+    const { max_frames, max_long_frames } = generator.limits;
+    const long = motion.frames > max_long_frames ? `; inpainting uses its first ${max_long_frames / 20} s, the other edits its first ${max_frames / 20} s` : motion.frames > max_frames ? `; the attention edits use its first ${max_frames / 20} s` : "";
     status(`Opened ${file.name}: ${(motion.frames / 20).toFixed(1)} s at 20 fps${long}. Keep and regenerate parts of it, mirror it, or describe it in the prompt box for the other edits.`);
     $("editKind").value = "inpaint";
     $("editKind").onchange();

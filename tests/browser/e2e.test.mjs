@@ -517,6 +517,22 @@ test("a user's BVH, keep-and-regenerate, the exact mirror and a long motion", { 
       await statusIs(page, /^Generated [\d.]+ s of motion/);
     });
 
+    await t.test("a motion longer than one window is inpainted whole, in windows", async () => {
+      await page.fill("#timeline", "a person walks forward | 6\na person turns around | 6");
+      await page.click("#timelineBtn");
+      await statusIs(page, /^Generated a 12\.0 s long motion/);
+      await page.selectOption("#editKind", "inpaint");
+      await page.fill("#inpaintPrompt", "a person jumps");
+      await page.fill("#keepFrom", "0");
+      await page.fill("#keepTo", "2");
+      await page.click("#editBtn");
+      await statusIs(page, /^Inpainted/);
+      assert.doesNotMatch(await page.textContent("#status"), /first/, "nothing cropped");
+      const out = JSON.parse(await downloadText(page, "#dlEditJson"));
+      assert.equal(out.frames, 240, "the whole 12 s");
+      await page.click("#keepClear");
+    });
+
     await t.test("live: the motion goes on, a new prompt takes over at the next window, stop keeps it", async () => {
       await page.selectOption("#speed", "2");
       await page.fill("#prompt", "a person walks forward");

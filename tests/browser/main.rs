@@ -3,8 +3,9 @@
 //! ```text
 //! python3 tests/browser/serve.py 8089 . &       # the bundle and the native fixture, with CORS
 //! cargo test -p salad --test browser_reference  # target/browser-fixture/reference.json
-//! WASM_BINDGEN_USE_BROWSER=1 WASM_BINDGEN_TEST_WEBDRIVER_JSON=tests/browser/webdriver.json \
-//!   wasm-pack test --headless --chrome --mode no-install crate -- --no-default-features --test browser
+//! WASM_BINDGEN_TEST_WEBDRIVER_JSON=tests/browser/webdriver.json \
+//! CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUNNER=wasm-bindgen-test-runner CHROMEDRIVER=$(command -v chromedriver) \
+//!   cargo test -p salad --target wasm32-unknown-unknown --no-default-features --test browser
 //! ```
 //!
 //! `SALAD_EXPECT_WEBGPU=1` at build time makes the WebGPU parity test fail
@@ -92,7 +93,10 @@ fn message(e: &JsValue) -> String {
 }
 
 /// The wasm engine against native `Salad::generate` / `Salad::edit` on one device kind.
-async fn parity(g: &Generator, tol: f32) {
+/// The native fixture's generation and edit; with `all`, also without the foot lock,
+/// an inpainting, a timeline and the mirror (on the CPU backend: those run the same
+/// kernels, and each takes minutes on the software WebGPU adapter of CI).
+async fn parity(g: &Generator, tol: f32, all: bool) {
     let fx = fetch_json(&format!("{BASE}target/browser-fixture/reference.json")).await;
     let req = get(&fx, "request");
     let m = run(g.generate(req.clone(), None)).await.expect("generate");
@@ -104,17 +108,20 @@ async fn parity(g: &Generator, tol: f32) {
         dj < tol && df < tol && da < tol,
         "generate differs from native: joints {dj}, features {df}, attention {da}"
     );
-    // The same request with the foot lock off.
-    let _ = Reflect::set(&req, &JsValue::from_str("foot_lock"), &JsValue::FALSE);
-    let raw = run(g.generate(req, None)).await.expect("generate without the foot lock");
-    let dr = max_diff(&floats(&raw, "joints"), &floats(&get(&fx, "generate_no_foot_lock"), "joints"));
-    assert!(dr < tol, "generate without the foot lock differs from native: joints {dr}");
     let er = get(&fx, "edit");
     // The native EditRequest flattens the source request; the wasm API takes the same shape.
     let r = run(g.edit(er, None)).await.expect("edit");
     let ds = max_diff(&floats(&get(&r, "source"), "joints"), &floats(&get(&fx, "edit_source"), "joints"));
     let de = max_diff(&floats(&get(&r, "edited"), "joints"), &floats(&get(&fx, "edit_edited"), "joints"));
     assert!(ds < tol && de < tol, "edit differs from native: source {ds}, edited {de}");
+    if !all {
+        return;
+    }
+    // The same request with the foot lock off.
+    let _ = Reflect::set(&req, &JsValue::from_str("foot_lock"), &JsValue::FALSE);
+    let raw = run(g.generate(req, None)).await.expect("generate without the foot lock");
+    let dr = max_diff(&floats(&raw, "joints"), &floats(&get(&fx, "generate_no_foot_lock"), "joints"));
+    assert!(dr < tol, "generate without the foot lock differs from native: joints {dr}");
     // Inpainting the native motion, a timeline, and the mirror.
     let ir = get(&fx, "inpaint_request");
     let _ = Reflect::set(&ir, &JsValue::from_str("source"), &want);
@@ -131,7 +138,7 @@ async fn parity(g: &Generator, tol: f32) {
 async fn cpu_parity_with_native() {
     let g = generator("cpu").await.expect("model loads");
     assert_eq!(g.backend(), "cpu");
-    parity(&g, 1e-3).await;
+    parity(&g, 1e-3, true).await;
 }
 
 #[wasm_bindgen_test]
@@ -139,7 +146,7 @@ async fn webgpu_parity_with_native() {
     match generator("webgpu").await {
         Ok(g) => {
             assert_eq!(g.backend(), "webgpu");
-            parity(&g, 2e-3).await;
+            parity(&g, 2e-3, false).await;
         }
         Err(e) => {
             let m = message(&e);

@@ -1,4 +1,4 @@
-// Node smoke test of the npm package (target/npm, wasm-pack's bundler target):
+// Node smoke test of the npm package (target/npm, wasm-bindgen's web target):
 //   bash scripts/build-web.sh && node --test tests/npm/
 // Loads build/model-random from disk and generates a short motion on the CPU backend.
 import { test } from "node:test";

@@ -6,10 +6,12 @@
 //! the sampler lands on, as diffusers' inpainting pipelines do with
 //! `add_noise`; the network sees the whole sequence at every step, so what it
 //! regenerates joins what is kept. The last step lands on the clean source.
+//! A source longer than one window is inpainted window after window
+//! ([`super::inpaint_long`]).
 
-use super::request::{GenerateRequest, Motion};
+use super::request::GenerateRequest;
 use super::sample::{GenerateJob, Job, Latents};
-use super::{Progress, Salad, SaladError};
+use super::{Salad, SaladError};
 use crate::motion::Features;
 use burn::tensor::{Tensor, TensorData};
 use serde::{Deserialize, Serialize};
@@ -109,8 +111,8 @@ pub struct InpaintRequest {
     pub keep: Keep,
 }
 
-/// A generation whose kept tokens follow the noised source after each step.
-pub struct InpaintJob {
+/// One window's generation whose kept tokens follow the noised source after each step.
+pub struct InpaintWindow {
     inner: GenerateJob,
     /// Source latent [1, T, 7, C], its noise, and the kept-token mask [1, T, 7, 1].
     source: Tensor<4>,
@@ -118,7 +120,7 @@ pub struct InpaintJob {
     mask: Tensor<4>,
 }
 
-impl InpaintJob {
+impl InpaintWindow {
     /// Kept tokens from the source noised to timestep `t` (clean past the last step).
     fn hold(&mut self, t: Option<usize>) {
         let known = match t {
@@ -130,7 +132,7 @@ impl InpaintJob {
     }
 }
 
-impl Job for InpaintJob {
+impl Job for InpaintWindow {
     fn step(&mut self, s: &Salad) {
         let (ddim, i) = self.inner.schedule();
         let Some(&t) = ddim.timesteps.get(i) else { return };
@@ -165,39 +167,44 @@ impl Salad {
         Ok(crate::vae::encode_features(&self.vae, features, &self.normalizer)?)
     }
 
-    /// A checked inpainting as a job.
-    pub fn start_inpaint(&self, source: Tensor<4>, r: &InpaintRequest) -> Result<InpaintJob, SaladError> {
-        let g = &r.generate;
-        self.check(g)?;
+    /// The latent tokens of an inpainting's source, checked against the request's `frames`.
+    pub(crate) fn source_tokens(&self, source: &Tensor<4>, frames: usize) -> Result<usize, SaladError> {
         let [b, t, parts, c] = source.dims();
-        if b != 1 || parts != 7 || c != self.vae.config.latent_dim || t * 4 != g.frames {
+        if b != 1 || parts != 7 || c != self.vae.config.latent_dim || t * 4 != frames {
             return Err(SaladError::Argument(format!(
-                "the source latent is {b}×{t}×{parts}×{c}; a {}-frame request needs 1×{}×7×{}",
-                g.frames,
-                g.frames / 4,
+                "the source latent is {b}×{t}×{parts}×{c}; a {frames}-frame request needs 1×{}×7×{}",
+                frames / 4,
                 self.vae.config.latent_dim
             )));
         }
+        Ok(t)
+    }
+
+    /// One window's inpainting: `mask` `[T · 7]` holds each token's share of the
+    /// source (1 kept, 0 regenerated); `g.frames` must be the source's and within one window.
+    pub(crate) fn start_inpaint_window(
+        &self,
+        source: Tensor<4>,
+        mask: Vec<f32>,
+        g: &GenerateRequest,
+    ) -> Result<InpaintWindow, SaladError> {
+        self.check(g)?;
+        let t = self.source_tokens(&source, g.frames)?;
+        if mask.len() != t * 7 {
+            return Err(SaladError::Argument(format!(
+                "a {t}-token window needs {} mask values, got {}",
+                t * 7,
+                mask.len()
+            )));
+        }
         let device = self.device();
-        let mask = Tensor::<4>::from_data(TensorData::new(r.keep.mask(g.frames)?, [1, t, 7, 1]), &device);
+        let mask = Tensor::<4>::from_data(TensorData::new(mask, [1, t, 7, 1]), &device);
         // The generation's own initial noise also noises the kept tokens.
         let inner = self.start_generate(g)?;
         let (noise, first) = (inner.z.clone(), inner.schedule().0.timesteps[0]);
-        let mut job = InpaintJob { inner, source, noise, mask };
+        let mut job = InpaintWindow { inner, source, noise, mask };
         job.hold(Some(first));
         Ok(job)
-    }
-
-    /// Inpaint a source latent (from [`Salad::encode`] or a generation's [`Latents`]).
-    pub fn inpaint(
-        &self,
-        source: Tensor<4>,
-        r: &InpaintRequest,
-        progress: &mut dyn Progress,
-    ) -> Result<Motion, SaladError> {
-        let job = self.start_inpaint(source, r)?;
-        let l = self.run(job, progress)?.into_iter().next().expect("one motion");
-        self.finish(l)
     }
 }
 

@@ -4,13 +4,15 @@
 pub mod bundle;
 mod edit;
 pub mod inpaint;
+mod inpaint_long;
 mod invert;
 pub mod request;
 mod sample;
 pub mod timeline;
 
 pub use edit::{word_tokens, EditJob};
-pub use inpaint::{InpaintJob, InpaintRequest, Keep};
+pub use inpaint::{InpaintRequest, Keep};
+pub use inpaint_long::{window_spans, InpaintJob};
 pub use invert::InvertJob;
 pub use request::{
     AttentionMap, Edit, EditRequest, GenerateRequest, Limits, Motion, DEFAULT_GUIDANCE, DEFAULT_SOURCE_FRACTION,

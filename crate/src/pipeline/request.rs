@@ -9,12 +9,26 @@ pub struct Limits {
     pub max_frames: usize,
     pub max_steps: usize,
     pub max_guidance: f64,
+    /// The longest timeline or inpainting source (frames), made of windows of `max_frames`.
+    #[serde(default = "default_max_long_frames")]
+    pub max_long_frames: usize,
+}
+
+fn default_max_long_frames() -> usize {
+    2400
 }
 
 impl Default for Limits {
-    /// The trained range: HumanML3D's 40 to 196 frames (2 to 9.8 s at 20 fps).
+    /// The trained range: HumanML3D's 40 to 196 frames (2 to 9.8 s at 20 fps);
+    /// windows of it up to 120 s.
     fn default() -> Self {
-        Limits { min_frames: 40, max_frames: 196, max_steps: 1000, max_guidance: 20.0 }
+        Limits {
+            min_frames: 40,
+            max_frames: 196,
+            max_steps: 1000,
+            max_guidance: 20.0,
+            max_long_frames: default_max_long_frames(),
+        }
     }
 }
 

@@ -6,7 +6,7 @@
 //! in, so the windows' latents join into one sequence, which the VAE decodes
 //! at once (its decoder is convolutional in time), so no seam is blended.
 
-use super::inpaint::{InpaintJob, InpaintRequest, Keep};
+use super::inpaint::{InpaintWindow, Keep};
 use super::request::{GenerateRequest, Limits, Motion};
 use super::sample::{GenerateJob, Job, Latents};
 use super::{Progress, Salad, SaladError};
@@ -16,8 +16,6 @@ use serde::{Deserialize, Serialize};
 
 /// Latent tokens a window keeps from the one before (4 frames each: 2 s).
 pub const OVERLAP_TOKENS: usize = 10;
-/// The longest timeline, in seconds.
-pub const MAX_SECONDS: f64 = 120.0;
 
 /// One prompt over `[start, end)` seconds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -58,7 +56,7 @@ pub struct Window {
 impl TimelineRequest {
     /// The windows, checked: segments from 0 s, back to back, each at least
     /// 0.4 s (the first at least the shortest generation), at most
-    /// [`MAX_SECONDS`] in all.
+    /// `limits.max_long_frames` in all.
     pub fn windows(&self, limits: &Limits) -> Result<Vec<Window>, SaladError> {
         let bad = |m: String| Err(SaladError::Argument(m));
         if self.segments.is_empty() {
@@ -78,8 +76,9 @@ impl TimelineRequest {
                     seg.end
                 ));
             }
-            if seg.end > MAX_SECONDS {
-                return bad(format!("a timeline is at most {MAX_SECONDS} s long, this one reaches {} s", seg.end));
+            let longest = limits.max_long_frames as f64 / 20.0;
+            if seg.end > longest {
+                return bad(format!("a timeline is at most {longest} s long, this one reaches {} s", seg.end));
             }
             at = seg.end;
             // Tokens are 0.2 s; a segment takes the tokens between its rounded ends.
@@ -112,7 +111,7 @@ impl TimelineRequest {
 /// The job of a window: the first generates, the others inpaint.
 enum WindowJob {
     First(Box<GenerateJob>),
-    Next(Box<InpaintJob>),
+    Next(Box<InpaintWindow>),
 }
 
 impl WindowJob {
@@ -173,7 +172,7 @@ impl TimelineJob {
                 let source = Tensor::cat(vec![tail, Tensor::zeros([1, w.new, parts, c], &prev.device())], 1);
                 // No blend: the overlap must come out exactly as kept to join the windows.
                 let keep = Keep { frames: vec![[0, 4 * OVERLAP_TOKENS]], parts: vec![], blend: 0 };
-                WindowJob::Next(Box::new(s.start_inpaint(source, &InpaintRequest { generate: g, keep })?))
+                WindowJob::Next(Box::new(s.start_inpaint_window(source, keep.mask(g.frames)?, &g)?))
             }
         })
     }

@@ -415,7 +415,7 @@ export interface Motion { fps: number; frames: number; joints: Float32Array; fea
 export interface EditResult { source: Motion; edited: Motion; }
 export interface LoadProgress { phase: "download" | "build"; file?: string; loaded?: number; total?: number; cached?: boolean; }
 export interface GeneratorOptions { backend?: "auto" | "webgpu" | "cpu"; cpu?: "ndarray" | "flex"; cache?: boolean; onProgress?: (p: LoadProgress) => void; }
-export interface Limits { min_frames: number; max_frames: number; max_steps: number; max_guidance: number; }
+export interface Limits { min_frames: number; max_frames: number; max_steps: number; max_guidance: number; max_long_frames: number; }
 export type StepCallback = (done: number, total: number) => boolean | void;
 export interface RunOptions {
   onProgress?: StepCallback; signal?: AbortSignal;
@@ -514,7 +514,8 @@ impl Generator {
         self.inner.reason.clone()
     }
 
-    /// The model's limits: `{ min_frames, max_frames, max_steps, max_guidance }`.
+    /// The model's limits: `{ min_frames, max_frames, max_steps, max_guidance,
+    /// max_long_frames }` (the last: the longest timeline or inpainting source).
     #[wasm_bindgen(getter, unchecked_return_type = "Limits")]
     pub fn limits(&self) -> JsValue {
         serde_wasm_bindgen::to_value(&self.inner.salad.limits).unwrap_or(JsValue::NULL)

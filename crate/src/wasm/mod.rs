@@ -6,9 +6,14 @@
 //! Every failure reaches JavaScript as an `Error` with a message; nothing
 //! panics on bad input, and the panic hook prints any bug to the console.
 
+// The `view` build (the page's module) keeps the renderer and the motion exports only.
+#[cfg(not(feature = "view"))]
 mod download;
+#[cfg(not(feature = "view"))]
 pub mod edits;
+#[cfg(not(feature = "view"))]
 pub mod engine;
+#[cfg(not(feature = "view"))]
 pub mod generator;
 pub mod motion_js;
 
@@ -28,6 +33,7 @@ pub(crate) fn js_error(msg: impl AsRef<str>) -> JsValue {
 }
 
 /// A JavaScript `Error` named `AbortError` (what `fetch` throws when aborted).
+#[cfg(not(feature = "view"))]
 pub(crate) fn abort_error() -> JsValue {
     let e = js_sys::Error::new("cancelled");
     e.set_name("AbortError");
@@ -35,11 +41,13 @@ pub(crate) fn abort_error() -> JsValue {
 }
 
 /// `globalThis[name]`, whether in a page, a worker or Node.
+#[cfg(not(feature = "view"))]
 pub(crate) fn global_get(name: &str) -> JsValue {
     js_sys::Reflect::get(&js_sys::global(), &JsValue::from_str(name)).unwrap_or(JsValue::UNDEFINED)
 }
 
 /// Let the event loop run (timers, messages, cancel buttons) before going on.
+#[cfg(not(feature = "view"))]
 pub(crate) async fn yield_now() {
     let p = js_sys::Promise::new(&mut |resolve, _| {
         let set_timeout = global_get("setTimeout");

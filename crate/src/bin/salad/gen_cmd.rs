@@ -322,20 +322,23 @@ fn reflect(a: &EditArgs, salad: &Salad) -> Result<(), CliError> {
 }
 
 /// A user's motion file (`--source`): its latent, and the VAE's reconstruction of it
-/// (the motion an edit starts from), cropped to a multiple of 4 frames within the limits.
-fn encoded_source(path: &std::path::Path, salad: &Salad) -> Result<(burn::tensor::Tensor<4>, Motion), CliError> {
+/// (the motion an edit starts from), cropped to a multiple of 4 frames, from the
+/// shortest generation up to `longest` frames.
+fn encoded_source(
+    path: &std::path::Path,
+    salad: &Salad,
+    longest: usize,
+) -> Result<(burn::tensor::Tensor<4>, Motion), CliError> {
     let e = |e: salad::pipeline::SaladError| e.to_string();
     let mut f = salad::data::convert::motion_file_features(path)?;
     let frames = f.frames() / 4 * 4;
-    let limits = &salad.limits;
-    if frames < limits.min_frames || frames > limits.max_frames {
+    let shortest = salad.limits.min_frames;
+    if frames < shortest || frames > longest {
         return Err(format!(
-            "{}: {frames} frames at 20 fps; a source takes {} to {} ({:.1} to {:.1} s)",
+            "{}: {frames} frames at 20 fps; a source takes {shortest} to {longest} ({:.1} to {:.1} s)",
             path.display(),
-            limits.min_frames,
-            limits.max_frames,
-            limits.min_frames as f64 / 20.0,
-            limits.max_frames as f64 / 20.0
+            shortest as f64 / 20.0,
+            longest as f64 / 20.0
         )
         .into());
     }
@@ -358,7 +361,8 @@ fn inpaint(a: &EditArgs, salad: &Salad) -> Result<(), CliError> {
     let mut req = a.source.request()?;
     let (source_z, source) = match &a.source_file {
         Some(path) => {
-            let (z, m) = encoded_source(path, salad)?;
+            // Inpainting runs window after window past the denoiser's longest.
+            let (z, m) = encoded_source(path, salad, salad.limits.max_long_frames)?;
             req.frames = m.frames;
             (z, m)
         }
@@ -434,7 +438,7 @@ pub fn edit(a: EditArgs) -> Result<(), CliError> {
         None => salad.edit(&req, &mut tick)?,
         Some(path) => {
             // A capture of the user's: inverted under --prompt, which should describe it.
-            let (z0, recon) = encoded_source(path, &salad)?;
+            let (z0, recon) = encoded_source(path, &salad, salad.limits.max_frames)?;
             req.source.frames = recon.frames;
             let noise = salad.invert(z0, &req.source.prompt, req.source.steps, &mut tick)?;
             let mut l = salad.run(salad.start_edit_from(&req, noise)?, &mut tick)?.into_iter();

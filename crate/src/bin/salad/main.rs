@@ -1,8 +1,8 @@
 //! `salad`: the native command line — dataset building, training,
 //! generation, editing and evaluation.
 
-// The command line is native; a wasm32 build (wasm-pack compiles every
-// target) gets an empty program.
+// The command line is native; a wasm32 build that compiles every target
+// gets an empty program.
 #![cfg_attr(target_arch = "wasm32", allow(unused))]
 
 #[cfg(target_arch = "wasm32")]
