@@ -620,6 +620,17 @@ fn timelines_make_long_motions() {
     assert_eq!(*seen.last().unwrap(), (9, 9));
     let b = m.generate_timeline(&r, &mut none()).unwrap();
     assert_eq!(a.joints, b.joints, "same seed, same motion");
+    // The first window (6 s: 30 tokens) comes out as generated alone up to the seam;
+    // its last SEAM_TOKENS are the second window's, eased into its prompt.
+    use salad::pipeline::timeline::SEAM_TOKENS;
+    let joined = m.run(m.start_timeline(&r).unwrap(), &mut none()).unwrap().remove(0).z;
+    let first =
+        GenerateRequest { prompt: "a person walks forward".into(), frames: 120, steps: 3, guidance: 5.5, seed: 4 };
+    let alone = m.run(m.start_generate(&first).unwrap(), &mut none()).unwrap().remove(0).z;
+    let diff = |a: burn::tensor::Tensor<4>, b: burn::tensor::Tensor<4>| -> f32 { (a - b).abs().max().into_scalar() };
+    let kept = 30 - SEAM_TOKENS;
+    assert!(diff(joined.clone().narrow(1, 0, kept), alone.clone().narrow(1, 0, kept)) < 1e-6, "before the seam");
+    assert!(diff(joined.narrow(1, kept, SEAM_TOKENS), alone.narrow(1, kept, SEAM_TOKENS)) > 1e-4, "the seam is eased");
     let mut calls = 0;
     let cancelled = m.generate_timeline(&r, &mut |_: usize, _: usize| {
         calls += 1;

@@ -2,9 +2,11 @@
 //! sees at most `Limits::max_frames` (9.8 s), so a long motion is made of
 //! windows, each continuing the last. A window keeps the previous one's last
 //! two seconds of latent tokens and inpaints the rest under its segment's
-//! prompt ([`super::inpaint`]); the kept tokens come out exactly as they went
-//! in, so the windows' latents join into one sequence, which the VAE decodes
-//! at once (its decoder is convolutional in time), so no seam is blended.
+//! prompt ([`super::inpaint`]). The last [`SEAM_TOKENS`] of those are kept
+//! only in part (a ramp from kept to regenerated) and taken from the new
+//! window, so the change of prompt is eased in over them; the windows'
+//! latents join into one sequence, which the VAE decodes at once (its decoder
+//! is convolutional in time).
 
 use super::inpaint::{InpaintWindow, Keep};
 use super::request::{GenerateRequest, Limits, Motion};
@@ -16,6 +18,11 @@ use serde::{Deserialize, Serialize};
 
 /// Latent tokens a window keeps from the one before (4 frames each: 2 s).
 pub const OVERLAP_TOKENS: usize = 10;
+/// Of those, the last ones blended into the new window (1.2 s). On the shipped
+/// weights (a 30 s timeline of five prompts, seeds 0-2) the jerk at the
+/// transitions fell 11 of 12 times against a fully kept overlap (mean 187 →
+/// 162 m/s³; docs/editing.md).
+pub const SEAM_TOKENS: usize = 6;
 
 /// One prompt over `[start, end)` seconds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -144,10 +151,10 @@ pub struct TimelineJob {
     steps: usize,
     guidance: f64,
     seed: u64,
-    /// The running window (index, job), and the latents of those finished.
+    /// The running window (index, job), and the joined latents of those finished.
     current: Option<(usize, WindowJob)>,
-    pieces: Vec<Tensor<4>>,
-    last: Option<Tensor<4>>,
+    joined: Option<Tensor<4>>,
+    finished: usize,
     done: usize,
     /// Set if a window could not start (the windows are checked up front, so not expected).
     pub failed: Option<SaladError>,
@@ -164,14 +171,13 @@ impl TimelineJob {
             guidance: self.guidance,
             seed: self.seed.wrapping_add(k as u64),
         };
-        Ok(match &self.last {
+        Ok(match &self.joined {
             None => WindowJob::First(Box::new(s.start_generate(&g)?)),
             Some(prev) => {
                 let [_, t, parts, c] = prev.dims();
                 let tail = prev.clone().narrow(1, t - OVERLAP_TOKENS, OVERLAP_TOKENS);
                 let source = Tensor::cat(vec![tail, Tensor::zeros([1, w.new, parts, c], &prev.device())], 1);
-                // No blend: the overlap must come out exactly as kept to join the windows.
-                let keep = Keep { frames: vec![[0, 4 * OVERLAP_TOKENS]], parts: vec![], blend: 0 };
+                let keep = Keep { frames: vec![[0, 4 * OVERLAP_TOKENS]], parts: vec![], blend: SEAM_TOKENS };
                 WindowJob::Next(Box::new(s.start_inpaint_window(source, keep.mask(g.frames)?, &g)?))
             }
         })
@@ -186,7 +192,7 @@ impl Job for TimelineJob {
         let (k, mut job) = match self.current.take() {
             Some(c) => c,
             None => {
-                let k = self.pieces.len();
+                let k = self.finished;
                 match self.start_window(s, k) {
                     Ok(j) => (k, j),
                     Err(e) => return self.failed = Some(e),
@@ -200,8 +206,15 @@ impl Job for TimelineJob {
         }
         let z = job.latent();
         let new = self.windows[k].new;
-        self.pieces.push(if self.last.is_none() { z.clone() } else { z.clone().narrow(1, OVERLAP_TOKENS, new) });
-        self.last = Some(z);
+        // The tokens before the seam come out as kept; from the seam on, the new window's.
+        self.joined = Some(match self.joined.take() {
+            None => z,
+            Some(j) => {
+                let keep = j.dims()[1] - SEAM_TOKENS;
+                Tensor::cat(vec![j.narrow(1, 0, keep), z.narrow(1, OVERLAP_TOKENS - SEAM_TOKENS, SEAM_TOKENS + new)], 1)
+            }
+        });
+        self.finished += 1;
     }
 
     fn done(&self) -> usize {
@@ -218,10 +231,10 @@ impl Job for TimelineJob {
 
     /// The joined latents; none if a window failed.
     fn latents(self) -> Vec<Latents> {
-        if self.failed.is_some() || self.pieces.len() < self.windows.len() {
-            return Vec::new();
-        }
-        let z = Tensor::cat(self.pieces, 1);
+        let z = match (self.failed, self.joined) {
+            (None, Some(z)) if self.finished == self.windows.len() => z,
+            _ => return Vec::new(),
+        };
         let rows = z.dims()[1] * 7;
         let heat = Tensor::zeros([rows, self.tokens.len()], &z.device());
         vec![Latents { z, heat, tokens: self.tokens }]
@@ -238,8 +251,8 @@ impl Salad {
             guidance: r.guidance,
             seed: r.seed,
             current: None,
-            pieces: Vec::new(),
-            last: None,
+            joined: None,
+            finished: 0,
             done: 0,
             failed: None,
             tokens: self.text.tokenizer().unconditional(),
