@@ -20,7 +20,11 @@ use crate::skeleton::Skeleton;
 /// leg pass then left 0.126 m/s of skating, real motion 0.096; planting
 /// every low foot leaves 0.084, jitter 123 → 124 m/s³.)
 pub const PLANT_HEIGHT: f64 = 0.05;
-/// Frames either side of a planted run over which its pin fades out.
+/// Frames either side of a planted run over which its pin fades out. (Tried
+/// on 60 test prompts of the shipped weights: fading over 5 frames, Gaussian-
+/// smoothing the pins along time (σ 1-2 frames) or filling gaps of 1-4 free
+/// frames between planted ones lowered the jitter from 171 to 148-172 m/s³ at
+/// best while skating rose from 0.17 to as much as 0.42 m/s.)
 const FADE: usize = 3;
 
 /// One leg's joints, hip to toe.
