@@ -23,12 +23,12 @@ esac
 
 # The cdylib for wasm32, then its JavaScript bindings (no wasm-opt: see crate/Cargo.toml).
 echo "== wasm ($profile)"
-cargo build -p salad --lib --target wasm32-unknown-unknown --no-default-features "${cargo_profile[@]}"
+cargo build -p salad --lib --target wasm32-unknown-unknown --no-default-features ${cargo_profile[@]+"${cargo_profile[@]}"}
 rm -rf web/pkg
 wasm-bindgen --target web --out-dir web/pkg --out-name salad "${CARGO_TARGET_DIR:-target}/wasm32-unknown-unknown/$out/salad.wasm"
 # The page's module: the same crate without the model (crate/view), so only the workers
 # instantiate the model's.
-cargo build -p salad-view --target wasm32-unknown-unknown "${cargo_profile[@]}"
+cargo build -p salad-view --target wasm32-unknown-unknown ${cargo_profile[@]+"${cargo_profile[@]}"}
 wasm-bindgen --target web --out-dir web/pkg --out-name salad_view "${CARGO_TARGET_DIR:-target}/wasm32-unknown-unknown/$out/salad_view.wasm"
 cp web/npm/worker.js web/npm/worker-client.js web/npm/worker-client.d.ts web/pkg/
 

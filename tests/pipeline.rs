@@ -580,7 +580,22 @@ fn long_sources_are_inpainted_in_windows() {
         keep: Keep { frames: vec![[0, 40]], ..Keep::default() },
     };
     let e = m.start_inpaint(huge, &r).err().expect("too long").to_string();
-    assert!(e.contains("at most 120.0 s"), "{e}");
+    assert!(e.contains("120.0 s"), "{e}");
+    // Too short for any window, and a prompt too long even where the first window is
+    // copied whole: errors at the start, not a window that fails later.
+    let r = InpaintRequest {
+        generate: GenerateRequest { frames: 36, ..generate.clone() },
+        keep: Keep { frames: vec![[0, 8]], ..Keep::default() },
+    };
+    let e = m.start_inpaint(z.clone().narrow(1, 0, 9), &r).err().expect("too short").to_string();
+    assert!(e.contains("40 to 2400 frames"), "{e}");
+    let words = vec!["walks"; 100].join(" ");
+    let r = InpaintRequest {
+        generate: GenerateRequest { prompt: format!("a person {words}"), ..generate.clone() },
+        keep: Keep { frames: vec![[0, 200]], ..Keep::default() },
+    };
+    let e = m.start_inpaint(z.clone(), &r).err().expect("a prompt too long").to_string();
+    assert!(e.contains("token"), "{e}");
     let r = InpaintRequest {
         generate: GenerateRequest { frames: 242, ..generate.clone() },
         keep: Keep { frames: vec![[0, 40]], ..Keep::default() },

@@ -488,7 +488,7 @@ async function inpaint() {
   if (!prompt) return status("Type a prompt for the parts to regenerate, e.g. “a person waves with both hands”.", true);
   const longest = generator.limits.max_long_frames;
   const { m, cropped } = sourceUpTo(longest);
-  const keep = keepSpec(m.frames);
+  const keep = keepSpec(Math.floor(m.frames / 4) * 4); // the model takes whole 4-frame tokens
   const r = { prompt, source: m, keep, steps: Number($("steps").value), guidance: Number($("guidance").value), seed: Number($("seed").value), foot_lock: $("footLock").checked };
   await task("Inpainting…", async () => {
     const edited = await generator.inpaint(r, runOptions());

@@ -17,6 +17,10 @@ use burn::tensor::Tensor;
 /// most `max_t` tokens, each after the first starting [`OVERLAP_TOKENS`] before
 /// the one before ends (earlier if that would leave it shorter than `min_t`).
 pub fn window_spans(t: usize, min_t: usize, max_t: usize) -> Vec<[usize; 2]> {
+    if max_t <= OVERLAP_TOKENS {
+        // No window could add a token: one span, which the window's length check refuses.
+        return vec![[0, t]];
+    }
     let mut spans = vec![[0, t.min(max_t)]];
     while let Some(&[_, prev]) = spans.last().filter(|s| s[1] < t) {
         let end = (prev - OVERLAP_TOKENS + max_t).min(t);
@@ -156,20 +160,24 @@ impl Salad {
     /// `Limits::max_long_frames`; past one window it runs window after window.
     pub fn start_inpaint(&self, source: Tensor<4>, r: &InpaintRequest) -> Result<InpaintJob, SaladError> {
         let g = &r.generate;
-        let (min_t, max_t) = (self.limits.min_frames / 4, self.limits.max_frames / 4);
-        let longest = self.limits.max_long_frames;
-        if g.frames > self.limits.max_frames && g.frames <= longest && g.frames.is_multiple_of(4) {
-            // The window checks the rest; the length is checked here.
-            self.check(&GenerateRequest { frames: self.limits.max_frames, ..g.clone() })?;
-        } else if g.frames > longest {
+        let l = &self.limits;
+        let (min_t, max_t, longest) = (l.min_frames / 4, l.max_frames / 4, l.max_long_frames.max(l.max_frames));
+        if g.frames < l.min_frames || g.frames > longest {
             return Err(SaladError::Argument(format!(
-                "an inpainting's source is at most {:.1} s ({longest} frames), got {} frames",
+                "an inpainting's source takes {} to {longest} frames ({:.1} to {:.1} s), got {} frames",
+                l.min_frames,
+                l.min_frames as f64 / 20.0,
                 longest as f64 / 20.0,
                 g.frames
             )));
-        } else {
-            self.check(g)?;
         }
+        // Steps, guidance and the multiple of 4 here; the window lengths are the windows'.
+        self.check(&GenerateRequest { frames: g.frames.min(l.max_frames), ..g.clone() })?;
+        if !g.frames.is_multiple_of(4) {
+            return Err(SaladError::Argument(format!("the length must be a multiple of 4 frames, got {}", g.frames)));
+        }
+        // A window copied whole never encodes the prompt: it is checked here.
+        self.text.tokenizer().encode(&g.prompt)?;
         let t = self.source_tokens(&source, g.frames)?;
         let mask = r.keep.mask(g.frames)?;
         let spans = window_spans(t, min_t, max_t);
@@ -209,6 +217,7 @@ mod tests {
 
     #[test]
     fn long_sources_split_into_overlapping_windows() {
+        assert_eq!(window_spans(100, 10, 10), vec![[0, 100]], "windows too short to overlap: no loop");
         assert_eq!(window_spans(49, 10, 49), vec![[0, 49]]);
         assert_eq!(window_spans(12, 10, 49), vec![[0, 12]]);
         // 30 s: 150 tokens, windows of 39 new tokens after the first.

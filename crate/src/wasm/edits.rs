@@ -105,6 +105,11 @@ impl Generator {
             let r: JsInpaint = parse_fields(request, "inpaint", &allowed)?;
             let features = source_features(&source, &inner.salad, "inpaint")?;
             let frames = features.frames();
+            let longest = inner.salad.limits.max_long_frames;
+            if frames > longest {
+                // Refused before the VAE encodes all of it.
+                return Err(js_error(format!("inpaint's source has {frames} frames; it takes at most {longest}")));
+            }
             let generate =
                 GenerateRequest { prompt: r.prompt, frames, steps: r.steps, guidance: r.guidance, seed: r.seed };
             let req = InpaintRequest { generate, keep: r.keep };
