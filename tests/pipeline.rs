@@ -8,7 +8,10 @@ mod common;
 use burn::tensor::Device;
 use salad::denoiser::DenoiserConfig;
 use salad::diffusion::NoiseSchedule;
+use salad::motion::foot_lock::FINISH_SIGMA;
 use salad::motion::normalize::Normalizer;
+use salad::motion::smooth::smooth_features;
+use salad::motion::Features;
 use salad::pipeline::bundle::{write_bundle, BUNDLE_FILES};
 use salad::pipeline::{Edit, EditRequest, GenerateRequest, Limits, Salad, SaladError};
 use salad::text::TextEncoder;
@@ -109,14 +112,19 @@ fn the_foot_lock_holds_planted_feet_and_keeps_the_poses() {
     assert!(total(&locked) < 0.2 * total(&raw), "planted feet slide less: {} against {}", total(&locked), total(&raw));
     // The root pass changes the root's horizontal velocity and the local
     // velocities, the leg pass the knees', ankles' and toes' positions (and
-    // velocities); the rotations, the heading, the height and the labels stay.
+    // velocities); the last pass smooths the position channels over time. So
+    // the heading, the height and the other joints are the raw ones smoothed,
+    // and the rotations and the labels stay exactly.
+    let smoothed = smooth_features(&Features { dim: 263, data: raw.features.clone() }, 22, FINISH_SIGMA);
     let legs: Vec<usize> = [4, 5, 7, 8, 10, 11].iter().flat_map(|j| 4 + 3 * (j - 1)..4 + 3 * j).collect();
-    for (t, (a, b)) in raw.features.chunks(263).zip(locked.features.chunks(263)).enumerate() {
-        for k in [0, 3].into_iter().chain(67..193).chain(259..263) {
+    for (t, ((a, b), m)) in
+        raw.features.chunks(263).zip(locked.features.chunks(263)).zip(smoothed.data.chunks(263)).enumerate()
+    {
+        for k in (67..193).chain(259..263) {
             assert_eq!(a[k], b[k], "feature {k} of frame {t}");
         }
-        for k in (4..67).filter(|k| !legs.contains(k)) {
-            assert!((a[k] - b[k]).abs() < 1e-4, "position feature {k} of frame {t}: {} against {}", a[k], b[k]);
+        for k in [0, 3].into_iter().chain((4..67).filter(|k| !legs.contains(k))) {
+            assert!((m[k] - b[k]).abs() < 1e-4, "feature {k} of frame {t}: {} against {} smoothed", b[k], m[k]);
         }
     }
 }

@@ -10,6 +10,13 @@
 //!    feet that slide apart, nor a foot that the labels call free but that
 //!    drags along the floor; leg IK pins each planted foot joint.
 //!
+//! 3. A Gaussian of σ = `FINISH_SIGMA` frames over the position channels
+//!    ([`super::smooth`]): the pins start and stop within a frame, and
+//!    without it the lock raised the jerk of generated motion from 118 to
+//!    171 m/s³ (real clips: 77); with it 100, foot skating 0.17 → 0.19 m/s
+//!    (60 test prompts, weights of 2026-12-21; σ 0.5 gave 136, σ 1 80 and
+//!    0.21 m/s; smoothing before the lock instead, σ 1: 120).
+//!
 //! The leg pass rewrites the positions and velocities of the features; the
 //! rotations and contact labels stay as decoded. (Extracting every slice
 //! anew from the positions, as for a captured clip, replaces the decoded
@@ -21,6 +28,7 @@ use super::foot_plant::{plant_feet, planted};
 use super::kinematics::gaussian_filter1d;
 use super::quat::*;
 use super::recover_from_ric;
+use super::smooth::smooth_features;
 use crate::skeleton::Skeleton;
 
 /// Contact label values map to lock weights linearly from `LOW` (free) to
@@ -31,13 +39,15 @@ const HIGH: f64 = 0.7;
 
 /// Gaussian σ, in frames, of the corrections along time.
 const SMOOTHING: f64 = 1.0;
+/// Gaussian σ, in frames, of the last pass over the locked positions.
+pub const FINISH_SIGMA: f64 = 0.75;
 
 fn weight(label: f32) -> f64 {
     ((label as f64 - LOW) / (HIGH - LOW)).clamp(0.0, 1.0)
 }
 
 /// `f` (denormalised features of `skel`) with planted feet held in place:
-/// the root pass, then the leg pass.
+/// the root pass, the leg pass, then the smoothing.
 pub fn lock_feet(skel: &Skeleton, f: &Features) -> Features {
     let nj = skel.num_joints();
     let layout = Layout::new(nj);
@@ -54,7 +64,7 @@ pub fn lock_feet(skel: &Skeleton, f: &Features) -> Features {
         .collect();
     let flags = planted(skel, &joints, &labels);
     plant_feet(skel, &mut joints, &flags);
-    with_positions(&rooted, &joints, nj)
+    smooth_features(&with_positions(&rooted, &joints, nj), nj, FINISH_SIGMA)
 }
 
 /// `f` with its joint positions (ric) and local velocities rewritten from
@@ -178,7 +188,9 @@ mod tests {
         let locked = lock_feet(&HUMANML3D, &f);
         assert_eq!((locked.dim, locked.frames()), (f.dim, f.frames()));
         let (p, q) = (recover_from_ric(&locked, 22), recover_from_ric(&f, 22));
-        assert!(physics(&p, &HUMANML3D, 20.0).skating_m_s < 1e-3);
+        // The fixture slides at 0.22 m/s; the smoothing's edges leave mm/s.
+        let (skate, raw) = (physics(&p, &HUMANML3D, 20.0).skating_m_s, physics(&q, &HUMANML3D, 20.0).skating_m_s);
+        assert!(raw > 0.2 && skate < 0.01 * raw, "skating {skate} m/s against {raw}");
         // Upper body relative to the root, and the root's height: as generated.
         for t in 0..p.len() {
             for j in [3, 6, 9, 12, 15, 16, 17, 20, 21] {

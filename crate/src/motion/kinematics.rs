@@ -40,12 +40,18 @@ pub fn ik_forward_dirs(skel: &Skeleton, joints: &[Pose]) -> Vec<Vec3> {
         .collect()
 }
 
-/// scipy's `gaussian_filter1d(x, sigma, mode='nearest')` along time, per channel.
-pub fn gaussian_filter1d(x: &[Vec3], sigma: f64) -> Vec<Vec3> {
+/// scipy's Gaussian kernel of `gaussian_filter1d`: its radius and normalised weights.
+pub fn gaussian_kernel(sigma: f64) -> (isize, Vec<f64>) {
     let radius = (4.0 * sigma + 0.5) as isize;
     let mut w: Vec<f64> = (-radius..=radius).map(|i| (-0.5 * (i as f64 / sigma).powi(2)).exp()).collect();
     let s: f64 = w.iter().sum();
     w.iter_mut().for_each(|v| *v /= s);
+    (radius, w)
+}
+
+/// scipy's `gaussian_filter1d(x, sigma, mode='nearest')` along time, per channel.
+pub fn gaussian_filter1d(x: &[Vec3], sigma: f64) -> Vec<Vec3> {
+    let (radius, w) = gaussian_kernel(sigma);
     let n = x.len() as isize;
     (0..n)
         .map(|t| {

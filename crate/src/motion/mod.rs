@@ -9,6 +9,7 @@ pub mod kinematics;
 pub mod mirror;
 pub mod normalize;
 pub mod quat;
+pub mod smooth;
 
 pub use features::{process_file, recover_from_ric, Features, Layout, FEET_THRESHOLD};
 pub use foot_lock::lock_feet;

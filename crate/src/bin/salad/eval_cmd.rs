@@ -9,6 +9,7 @@ use salad::evaluation::metrics::fid;
 use salad::evaluation::physics::{mean, physics, PhysicsStats};
 use salad::evaluation::train::{argmax, classify_motions, embed_motions};
 use salad::evaluation::Evaluator;
+use salad::motion::smooth::smooth_features;
 use salad::motion::{lock_feet, recover_from_ric, Features, Layout};
 use salad::pipeline::{GenerateRequest, Salad};
 use salad::HUMANML3D;
@@ -29,6 +30,10 @@ pub struct PhysicsArgs {
     pub max_clips: usize,
     #[command(flatten)]
     pub sampling: super::gen_cmd::SamplingArgs,
+    /// Also rows for the features smoothed over time with these Gaussian σ (frames) before
+    /// the foot lock: what such smoothing takes from real motion and gives generated motion.
+    #[arg(long, value_delimiter = ',')]
+    pub smooth: Vec<f64>,
     /// Write the table as JSON here too.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -56,6 +61,13 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), CliError> {
         row(&format!("real {} ({} clips)", a.split, clips.len()), &real),
         row(&format!("real {}, foot lock", a.split), &real_locked),
     ];
+    for &sigma in &a.smooth {
+        let each: Vec<_> = clips.iter().map(|c| smooth_features(&c.features, 22, sigma)).collect();
+        let moved =
+            clips.iter().zip(&each).map(|(c, s)| mean_distance_mm(&c.features, s)).sum::<f64>() / clips.len() as f64;
+        let st = mean(&each.iter().map(stats).collect::<Vec<_>>());
+        table.push(row(&format!("real {}, smoothed σ {sigma} (joints moved {moved:.1} mm)", a.split), &st));
+    }
     let mut json = serde_json::json!({ "split": a.split.as_str(), "clips": clips.len(), "real": real, "real_foot_lock": real_locked });
     if let Some(dir) = &a.model {
         let mut s = Salad::load_dir(dir, &burn::tensor::Device::flex())?;
@@ -63,6 +75,8 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), CliError> {
         s.foot_lock = false;
         let bar = indicatif::ProgressBar::new(clips.len() as u64);
         let (mut gen, mut locked) = (Vec::new(), Vec::new());
+        let mut smoothed: Vec<Vec<PhysicsStats>> = vec![Vec::new(); a.smooth.len()];
+
         for (i, c) in clips.iter().enumerate() {
             let frames = (c.features.frames().clamp(s.limits.min_frames, s.limits.max_frames) / 4) * 4;
             let prompt = c.captions.first().map(|l| l.caption.clone()).ok_or(format!("{} has no caption", c.name))?;
@@ -70,7 +84,11 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), CliError> {
             let r = GenerateRequest { prompt, frames, steps: g.steps, guidance: g.guidance, seed: g.seed + i as u64 };
             let m = s.generate(&r, &mut |_: usize, _: usize| true).map_err(|e| format!("{}: {e}", c.name))?;
             gen.push(physics(&m.poses(), &HUMANML3D, fps));
-            locked.push(stats(&lock_feet(&HUMANML3D, &Features { dim: s.normalizer.dim(), data: m.features })));
+            let raw = Features { dim: s.normalizer.dim(), data: m.features };
+            for (k, &sigma) in a.smooth.iter().enumerate() {
+                smoothed[k].push(stats(&lock_feet(&HUMANML3D, &smooth_features(&raw, 22, sigma))));
+            }
+            locked.push(stats(&lock_feet(&HUMANML3D, &raw)));
             bar.inc(1);
         }
         bar.finish_and_clear();
@@ -108,6 +126,9 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), CliError> {
         let (g, l) = (mean(&gen), mean(&locked));
         table.push(row(&format!("generated ({})", dir.display()), &g));
         table.push(row("generated, foot lock (the default)", &l));
+        for (k, sigma) in a.smooth.iter().enumerate() {
+            table.push(row(&format!("generated, smoothed σ {sigma}, foot lock"), &mean(&smoothed[k])));
+        }
         json["generated"] = serde_json::to_value(g).unwrap();
         json["generated_foot_lock"] = serde_json::to_value(l).unwrap();
         json["model"] = serde_json::json!(dir.display().to_string());
@@ -117,6 +138,19 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), CliError> {
         std::fs::write(p, serde_json::to_vec_pretty(&json).unwrap()).map_err(io(p))?;
     }
     Ok(())
+}
+
+/// Mean distance (mm) between the joints of two feature sequences of one length.
+fn mean_distance_mm(a: &Features, b: &Features) -> f64 {
+    let (pa, pb) = (recover_from_ric(a, 22), recover_from_ric(b, 22));
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (fa, fb) in pa.iter().zip(&pb) {
+        for (ja, jb) in fa.iter().zip(fb) {
+            sum += ((ja[0] - jb[0]).powi(2) + (ja[1] - jb[1]).powi(2) + (ja[2] - jb[2]).powi(2)).sqrt();
+            n += 1;
+        }
+    }
+    1000.0 * sum / n.max(1) as f64
 }
 
 #[derive(Args)]
