@@ -11,6 +11,7 @@ use super::request::{GenerateRequest, Motion};
 use super::sample::{Job, Latents};
 use super::timeline::OVERLAP_TOKENS;
 use super::{Progress, Salad, SaladError};
+use crate::text::Tokens;
 use burn::tensor::Tensor;
 
 /// Token spans `[start, end)` of the windows over a `t`-token source: each at
@@ -33,6 +34,8 @@ pub fn window_spans(t: usize, min_t: usize, max_t: usize) -> Vec<[usize; 2]> {
 /// whole, otherwise window after window; progress counts the steps of all.
 pub struct InpaintJob {
     generate: GenerateRequest,
+    /// The prompt's tokens (encoded once, for the heat map of windows copied whole).
+    tokens: Tokens,
     /// The source latent `[1, T, 7, C]` and each token's kept share `[T · 7]`.
     source: Tensor<4>,
     mask: Vec<f32>,
@@ -47,11 +50,20 @@ pub struct InpaintJob {
 }
 
 impl InpaintJob {
+    /// Where window `k`'s own tokens begin: the end of the window before it.
+    fn own_start(&self, k: usize) -> usize {
+        if k == 0 {
+            0
+        } else {
+            self.spans[k - 1][1]
+        }
+    }
+
     /// Window `k`'s source and mask: the overlap with the joined result fully
     /// kept, then the source's own tokens with the caller's shares.
     fn window_source(&self, k: usize) -> (Tensor<4>, Vec<f32>) {
         let [a, b] = self.spans[k];
-        let from = if k == 0 { 0 } else { self.spans[k - 1][1] };
+        let from = self.own_start(k);
         let own = self.source.clone().narrow(1, from, b - from);
         let mut mask = vec![1.0; (from - a) * 7];
         mask.extend_from_slice(&self.mask[from * 7..b * 7]);
@@ -78,7 +90,7 @@ impl InpaintJob {
     /// Append window `k`'s latents (its new tokens, and their rows of the heat map).
     fn join(&mut self, k: usize, l: Latents) {
         let [a, b] = self.spans[k];
-        let from = if k == 0 { 0 } else { self.spans[k - 1][1] };
+        let from = self.own_start(k);
         let skip = from - a;
         self.joined = Some(match self.joined.take() {
             None => l,
@@ -91,13 +103,11 @@ impl InpaintJob {
     }
 
     /// Window `k` holds only kept tokens: its stretch of the source as it is.
-    fn copy(&mut self, s: &Salad, k: usize) -> Result<(), SaladError> {
+    fn copy(&mut self, k: usize) {
         let (z, _) = self.window_source(k);
         let rows = z.dims()[1] * 7;
-        let tokens = s.text.tokenizer().encode(&self.generate.prompt)?;
-        let heat = Tensor::zeros([rows, tokens.len()], &z.device());
-        self.join(k, Latents { z, heat, tokens });
-        Ok(())
+        let heat = Tensor::zeros([rows, self.tokens.len()], &z.device());
+        self.join(k, Latents { z, heat, tokens: self.tokens.clone() });
     }
 }
 
@@ -112,9 +122,7 @@ impl Job for InpaintJob {
             None => match self.start_window(s, k) {
                 Ok(Some(j)) => j,
                 Ok(None) => {
-                    if let Err(e) = self.copy(s, k) {
-                        self.failed = Some(e);
-                    }
+                    self.copy(k);
                     self.done += self.generate.steps;
                     self.finished += 1;
                     return;
@@ -177,12 +185,13 @@ impl Salad {
             return Err(SaladError::Argument(format!("the length must be a multiple of 4 frames, got {}", g.frames)));
         }
         // A window copied whole never encodes the prompt: it is checked here.
-        self.text.tokenizer().encode(&g.prompt)?;
+        let tokens = self.text.tokenizer().encode(&g.prompt)?;
         let t = self.source_tokens(&source, g.frames)?;
         let mask = r.keep.mask(g.frames)?;
         let spans = window_spans(t, min_t, max_t);
         let mut job = InpaintJob {
             generate: g.clone(),
+            tokens,
             source,
             mask,
             spans,

@@ -140,7 +140,8 @@ pub fn physics_cmd(a: PhysicsArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-/// Mean distance (mm) between the joints of two feature sequences of one length.
+/// Mean distance (mm) between the joints of two feature sequences of one length, in
+/// the world: unlike `vae::eval::mpjpe_mm` (pelvis-aligned), a moved root path counts.
 fn mean_distance_mm(a: &Features, b: &Features) -> f64 {
     let (pa, pb) = (recover_from_ric(a, 22), recover_from_ric(b, 22));
     let (mut sum, mut n) = (0.0, 0usize);
