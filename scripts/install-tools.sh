@@ -15,9 +15,26 @@ rustup target add wasm32-unknown-unknown
 # the page's JavaScript bindings and runs the browser tests (wasm-bindgen-test-runner).
 WBG=0.2.130
 if ! wasm-bindgen --version 2>/dev/null | grep -q "$WBG"; then
-  # Not --locked: its lock file pins a webpki-roots release the index no longer serves.
-  cargo install wasm-bindgen-cli --version "$WBG"
+  # The project's prebuilt release first (as wasm-pack installs it; building it takes
+  # minutes on two cores), into where `cargo install` puts binaries; a build from
+  # crates.io if the download or its version check fails.
+  bin="${CARGO_HOME:-$HOME/.cargo}/bin"
+  tgz="wasm-bindgen-$WBG-x86_64-unknown-linux-musl"
+  tmp="$(mktemp -d)"
+  if [ "$(uname -sm)" = "Linux x86_64" ] &&
+     curl -fsSL --retry 2 -o "$tmp/wbg.tar.gz" "https://github.com/wasm-bindgen/wasm-bindgen/releases/download/$WBG/$tgz.tar.gz" &&
+     tar -xzf "$tmp/wbg.tar.gz" -C "$tmp" &&
+     "$tmp/$tgz/wasm-bindgen" --version | grep -q "$WBG" &&
+     [ -x "$tmp/$tgz/wasm-bindgen-test-runner" ]; then
+    mkdir -p "$bin"
+    install -m 755 "$tmp/$tgz/wasm-bindgen" "$tmp/$tgz/wasm-bindgen-test-runner" "$bin/"
+  else
+    # Not --locked: its lock file pins a webpki-roots release the index no longer serves.
+    cargo install wasm-bindgen-cli --version "$WBG"
+  fi
+  rm -rf "$tmp"
 fi
+wasm-bindgen-test-runner --version
 if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; then
   SUDO=""; [ "$(id -u)" = 0 ] || SUDO=sudo
   $SUDO apt-get update

@@ -15,9 +15,9 @@ stage() { echo "== $* [$((SECONDS / 60)) min $((SECONDS % 60)) s]"; }
 
 stage "formatting and lints"
 cargo fmt --all --check
-cargo clippy --workspace --all-targets -- -D warnings
-# The GPU backend of the native commands (`--features gpu`, `--backend wgpu`) builds.
-cargo check -p salad --features gpu --bins
+# With the GPU backend of the native commands (`--features gpu`, `--backend wgpu`), so one
+# check of the dependencies covers both (a separate `cargo check --features gpu` checked burn twice).
+cargo clippy --workspace --all-targets --features salad/gpu -- -D warnings
 
 # The test build first: it builds the command line too, with the features the
 # tests resolve (a separate `cargo run` would build burn a second time).
