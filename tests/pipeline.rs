@@ -561,13 +561,13 @@ fn long_sources_are_inpainted_in_windows() {
     assert!(diff(legs.z.clone().narrow(2, 1, 2), z.clone().narrow(2, 1, 2)) < 1e-6, "kept legs over 12 s");
     assert!(diff(legs.z.narrow(1, 49, 11).narrow(2, 4, 2), z.clone().narrow(1, 49, 11).narrow(2, 4, 2)) > 1e-2);
     // The first window all kept: it is the source as it is; only the second runs.
-    let mut steps = 0;
-    let most = run(Keep { frames: vec![[0, 200]], ..Keep::default() }, &mut |_: usize, _: usize| {
-        steps += 1;
+    let mut seen = Vec::new();
+    let most = run(Keep { frames: vec![[0, 200]], ..Keep::default() }, &mut |d: usize, t: usize| {
+        seen.push((d, t));
         true
     })
     .unwrap();
-    assert_eq!(steps, 4, "one call for the copied window, three for the other");
+    assert_eq!(seen, [(4, 6), (5, 6), (6, 6)], "the copied window's steps count done with the other's first");
     assert!(diff(tokens(&most.z, 0, 50), tokens(&z, 0, 50)) < 1e-6);
     assert!(diff(tokens(&most.z, 50, 10), tokens(&z, 50, 10)) > 1e-2);
     // The whole pipeline: the decoded motion has the source's length.
@@ -736,30 +736,68 @@ fn values<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
 
 /// The browser's two-worker guidance: the unconditional branch computed apart
 /// (`unconditional_velocity`) and handed to `step_with_unconditional` gives the
-/// batched job's latents and attention, rows of different lengths included.
+/// batched job's latents and attention, rows of different lengths included, and
+/// the same for inpainting and timelines of several windows.
 #[test]
 fn the_unconditional_branch_apart_gives_the_batched_steps() {
     let Some(_) = common::text_encoder() else { return };
-    use salad::pipeline::Job;
+    use salad::pipeline::{Job, SplitStep};
     let m = model();
     let rs = [req("a person walks forward"), GenerateRequest { frames: 48, seed: 3, ..req("a person jumps") }];
     let mut batched = m.start_generate_batch(&rs).unwrap();
     let mut apart = m.start_generate_batch(&rs).unwrap();
-    let cond = m.unconditional(apart.pending().unwrap().2).unwrap();
+    let cond = m.unconditional(&apart.pending(m).unwrap().2).unwrap();
     while batched.done() < batched.total() {
         batched.step(m);
-        let (z, t, _) = apart.pending().unwrap();
+        let (z, t, _) = apart.pending(m).unwrap();
         let vu = m.unconditional_velocity(z, t, &cond).unwrap();
         apart.step_with_unconditional(m, vu).unwrap();
     }
-    assert!(apart.pending().is_none() && apart.done() == 4);
+    assert!(apart.pending(m).is_none() && apart.done() == 4);
     for (a, b) in batched.latents().into_iter().zip(apart.latents()) {
         assert!(max_diff(&values(a.z), &values(b.z)) < 1e-5, "latents");
         assert!(max_diff(&values(a.heat), &values(b.heat)) < 1e-5, "attention");
     }
+    // Inpainting (a long source in two windows, one of them copied whole) and a
+    // timeline split the same way: each equals its one-worker job.
+    use salad::pipeline::{InpaintRequest, Keep, Segment, TimelineRequest};
+    fn split_run<J: SplitStep>(m: &Salad, mut job: J) -> Vec<salad::pipeline::Latents> {
+        while let Some((z, t, frames)) = job.pending(m) {
+            let vu = m.unconditional_velocity(z, t, &m.unconditional(&frames).unwrap()).unwrap();
+            job.step_with_unconditional(m, vu).unwrap();
+        }
+        assert_eq!(job.done(), job.total());
+        job.latents()
+    }
+    let same = |a: Vec<salad::pipeline::Latents>, b: Vec<salad::pipeline::Latents>, what: &str| {
+        assert_eq!(a.len(), 1, "{what}");
+        assert!(max_diff(&values(a[0].z.clone()), &values(b[0].z.clone())) < 1e-5, "{what}: latents");
+        assert!(max_diff(&values(a[0].heat.clone()), &values(b[0].heat.clone())) < 1e-5, "{what}: attention");
+    };
+    let z = burn::tensor::Tensor::<4>::random(
+        [1, 60, 7, m.vae.config.latent_dim],
+        burn::tensor::Distribution::Normal(0.0, 1.0),
+        &m.device(),
+    );
+    let generate = GenerateRequest { frames: 240, steps: 3, ..req("a person sits down") };
+    for frames in [vec![[0, 40], [200, 240]], vec![[0, 200]]] {
+        let r = InpaintRequest { generate: generate.clone(), keep: Keep { frames, ..Keep::default() } };
+        let stepped = m.run(m.start_inpaint(z.clone(), &r).unwrap(), &mut none()).unwrap();
+        same(split_run(m, m.start_inpaint(z.clone(), &r).unwrap()), stepped, "inpainting");
+    }
+    let segment = |prompt: &str, start: f64, end: f64| Segment { prompt: prompt.into(), start, end };
+    let r = TimelineRequest {
+        segments: vec![segment("a person walks", 0.0, 6.0), segment("a person waves", 6.0, 12.0)],
+        steps: 3,
+        guidance: 5.0,
+        seed: 4,
+    };
+    let stepped = m.run(m.start_timeline(&r).unwrap(), &mut none()).unwrap();
+    same(split_run(m, m.start_timeline(&r).unwrap()), stepped, "timeline");
+
     // Shapes that do not fit are errors, not panics.
     let mut one = m.start_generate(&req("a person walks")).unwrap();
-    let (z, t, _) = one.pending().unwrap();
+    let (z, t, _) = one.pending(m).unwrap();
     let wrong = burn::tensor::Tensor::<4>::zeros([1, 3, 7, 4], &z.device());
     assert!(matches!(one.step_with_unconditional(m, wrong.clone()), Err(SaladError::Argument(_))));
     assert!(matches!(m.unconditional_velocity(wrong, t, &cond), Err(SaladError::Argument(_))));

@@ -200,7 +200,7 @@ fn make_bvh_seeds() -> Vec<Vec<u8>> {
     let mut seeds = vec![salad::bvh::write_bvh(&salad::HUMANML3D, &poses, 20.0).unwrap().into_bytes()];
     let tree = common::mocap_tree::dir();
     seeds.push(std::fs::read(tree.join("bandai-namco/dataset-1/data/dataset-1_walk_normal_901.bvh.gz")).unwrap());
-    let cc = std::fs::read(tree.join("cmu/iclone-bvh/92_01.bvh.gz")).unwrap();
+    let cc = std::fs::read(tree.join("cmu/iclone-bvh/92_91.bvh.gz")).unwrap();
     seeds.push(salad::bvh::gunzip_if_compressed(&cc).unwrap().into_owned());
     if let Some(p) = shared_file("bandai-namco/dataset-1/data/dataset-1_bow_active_001.bvh.gz") {
         seeds.push(std::fs::read(p).unwrap());

@@ -108,7 +108,7 @@ fn every_rig_of_the_fixture_tree() {
         ("cmu/bvh/90_01.bvh.gz", "cmu-motionbuilder", Some(30.0)),
         ("cmu/bvh/90_02.bvh.gz", "cmu-asf", Some(30.0)),
         ("cmu/bvh/90_03.bvh.gz", "cmu-asf-named", Some(30.0)),
-        ("cmu/iclone-bvh/92_01.bvh.gz", "cc-base", Some(30.0)),
+        ("cmu/iclone-bvh/92_91.bvh.gz", "cc-base", Some(30.0)),
     ] {
         check_motion(&salad::bvh::read_file(&d.join(path)).unwrap(), path, rig, fps);
     }
@@ -121,13 +121,13 @@ fn every_rig_of_the_fixture_tree() {
 #[test]
 fn a_users_bvh_bytes_become_features() {
     use salad::data::convert::{bvh_bytes_features, motion_file_features};
-    let path = common::mocap_tree::dir().join("cmu/iclone-bvh/92_01.bvh.gz");
-    let f = bvh_bytes_features(&std::fs::read(&path).unwrap(), "92_01.bvh.gz").unwrap();
+    let path = common::mocap_tree::dir().join("cmu/iclone-bvh/92_91.bvh.gz");
+    let f = bvh_bytes_features(&std::fs::read(&path).unwrap(), "92_91.bvh.gz").unwrap();
     assert_eq!(f.dim, 263);
     assert!((55..=60).contains(&f.frames()), "3 s at 20 fps: {} frames", f.frames());
     assert_eq!(motion_file_features(&path).unwrap(), f);
     let text = salad::bvh::gunzip_if_compressed(&std::fs::read(&path).unwrap()).unwrap().into_owned();
-    assert_eq!(bvh_bytes_features(&text, "92_01.bvh").unwrap(), f, "text or gzip alike");
+    assert_eq!(bvh_bytes_features(&text, "92_91.bvh").unwrap(), f, "text or gzip alike");
     let e = bvh_bytes_features(b"HIERARCHY\nROOT x\n{ nonsense", "bad.bvh").unwrap_err().to_string();
     assert!(e.contains("bad.bvh") && e.contains("line"), "{e}");
     let alien = "HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n End Site\n {\n  OFFSET 0 1 0\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.1\n0 0 0\n0 0 0\n";

@@ -377,7 +377,7 @@ test("a user's BVH, keep-and-regenerate, the exact mirror and a long motion", { 
     page.on("pageerror", (e) => errors.push(e.message));
     await page.goto(server.url + "?steps=2&seconds=2&seed=5&sw=0");
     await ready(page);
-    const bvh = join(root, "tests/fixtures/bvh/92_01.bvh.gz");
+    const bvh = join(root, "tests/fixtures/bvh/cc-base-walk.bvh.gz");
 
     await t.test("an unreadable file is told and changes nothing", async () => {
       await page.setInputFiles("#bvhFile", { name: "broken.bvh", mimeType: "text/plain", buffer: Buffer.from("HIERARCHY\nROOT x\n{ nonsense") });
@@ -389,10 +389,10 @@ test("a user's BVH, keep-and-regenerate, the exact mirror and a long motion", { 
 
     await t.test("a BVH opens as the source and exports again", async () => {
       await page.setInputFiles("#bvhFile", bvh);
-      await statusIs(page, /^Opened 92_01/);
+      await statusIs(page, /^Opened cc-base-walk/);
       assert.ok(await page.isEnabled("#editBtn"));
-      assert.match(await page.textContent("#status"), /^Opened 92_01\.bvh\.gz: [23]\.\d s at 20 fps/);
-      assert.match(await page.textContent("#sourceTitle"), /Your motion: 92_01/);
+      assert.match(await page.textContent("#status"), /^Opened cc-base-walk\.bvh\.gz: [23]\.\d s at 20 fps/);
+      assert.match(await page.textContent("#sourceTitle"), /Your motion: cc-base-walk/);
       assert.equal(await page.inputValue("#editKind"), "inpaint");
       const back = parseBvh(await downloadText(page, "#dlBvh"));
       assert.equal(back.joints, 22);

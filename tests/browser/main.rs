@@ -446,7 +446,8 @@ async fn abort_signals_stop_runs() {
 /// Guidance on two generators, as salad-web/worker's two workers run it: the
 /// unconditional half of every step from the other generator's
 /// `unconditionalVelocity` gives the one-generator motion; a helper that gives the
-/// wrong thing is an error and the generator stays usable.
+/// wrong thing is an error and the generator stays usable; inpainting and timelines
+/// split the same way.
 #[wasm_bindgen_test]
 async fn guidance_split_over_two_generators_matches() {
     let g = generator("cpu").await.unwrap();
@@ -477,6 +478,23 @@ async fn guidance_split_over_two_generators_matches() {
     }
     let again = run(g.generate(js(req), None)).await.unwrap();
     assert_eq!(floats(&again, "joints"), floats(&one, "joints"), "usable after the errors");
+
+    // Inpainting and a timeline of two windows split the same way.
+    let inpaint = Function::new_with_args(
+        "m",
+        "return { prompt: 'a person waves', source: m, keep: { parts: ['lower'] }, steps: 4, guidance: 6, seed: 1 };",
+    )
+    .call1(&JsValue::NULL, &one)
+    .unwrap();
+    let alone = run(g.inpaint(inpaint.clone(), None)).await.unwrap();
+    let split = run(g.inpaint(inpaint, Some(options.clone()))).await.unwrap();
+    let d = max_diff(&floats(&alone, "joints"), &floats(&split, "joints"));
+    assert!(d < 1e-4, "an inpainting split over two generators differs by {d}");
+    let timeline = r#"{"segments":[{"prompt":"a person walks","start":0,"end":6},{"prompt":"a person waves","start":6,"end":12}],"steps":3,"guidance":6,"seed":4}"#;
+    let alone = run(g.timeline(js(timeline), None)).await.unwrap();
+    let split = run(g.timeline(js(timeline), Some(options.clone()))).await.unwrap();
+    let d = max_diff(&floats(&alone, "joints"), &floats(&split, "joints"));
+    assert!(d < 1e-4, "a timeline split over two generators differs by {d}");
 
     // generateBatch: each motion of a batch (other lengths and seeds beside it) is its
     // own generation, on one generator and split over two.

@@ -411,7 +411,7 @@ pub fn files() -> Vec<(String, Vec<u8>)> {
     bin("cmu/bvh/90_01.bvh.gz", walk(&cmu_motionbuilder(), 100.0, false));
     bin("cmu/bvh/90_02.bvh.gz", walk(&cmu_asf(&|b| b.to_string()), 1.0 / ASF_UNIT, false));
     bin("cmu/bvh/90_03.bvh.gz", walk(&cmu_asf(&asf_named), 1.0 / ASF_UNIT, false));
-    bin("cmu/iclone-bvh/92_01.bvh.gz", walk(&cc_base(), 100.0, false));
+    bin("cmu/iclone-bvh/92_91.bvh.gz", walk(&cc_base(), 100.0, false));
     let (asf, amc) = asf_amc(30.0, 3.0);
     bin("cmu/amc/91.asf", asf.clone().into_bytes());
     bin("cmu/amc/91_01.amc.gz", gz(&amc));
@@ -429,7 +429,7 @@ pub fn files() -> Vec<(String, Vec<u8>)> {
         ),
     );
     text("cmu/amc/takes.tsv", format!("{header}91_01\t30\twalk\tThe person walks forward slowly.\n"));
-    text("cmu/iclone-bvh/takes.tsv", format!("{header}92_01\t30\tslow walk\t\n"));
+    text("cmu/iclone-bvh/takes.tsv", format!("{header}92_91\t30\tslow walk\t\n"));
     text(
         "hdm05/clips.tsv",
         "clip\tactor\tclass\tframerate\nHDM_fx_squat1Reps_001_30\tfx\tsquat1Reps\t30\n\
@@ -454,7 +454,7 @@ pub fn dir() -> std::path::PathBuf {
 }
 
 /// The one file of the tree that is committed, for the page's end-to-end test (a user's BVH).
-pub const PAGE_BVH: (&str, &str) = ("cmu/iclone-bvh/92_01.bvh.gz", "tests/fixtures/bvh/92_01.bvh.gz");
+pub const PAGE_BVH: (&str, &str) = ("cmu/iclone-bvh/92_91.bvh.gz", "tests/fixtures/bvh/cc-base-walk.bvh.gz");
 
 /// Writes the tree into `root`.
 pub fn write(root: &Path) {

@@ -72,8 +72,16 @@ self.onmessage = async ({ data: m }) => {
       // Two workers for the CPU backend on two or more cores (WebGPU has one device).
       const wanted = workers === undefined ? cores > 1 && options.backend !== "webgpu" : workers === 2;
       if (wanted && options.cache !== false && (await cached(m.base))) helperLoading = startHelper(m.base, options);
+      // A first visit: the files are in the cache once the build begins, so the second
+      // worker reads them there while this one builds.
+      const progress = (p) => {
+        if (wanted && !helperLoading && options.cache !== false && p.phase === "build" && p.backend === "cpu") {
+          helperLoading = startHelper(m.base, options);
+        }
+        onProgress(p);
+      };
       try {
-        generator = await Generator.fromUrl(m.base, { ...options, onProgress });
+        generator = await Generator.fromUrl(m.base, { ...options, onProgress: progress });
       } catch (e) {
         helperLoading?.then((h) => h && h.drop("is not needed"));
         helperLoading = null;
@@ -108,7 +116,8 @@ self.onmessage = async ({ data: m }) => {
       const onProgress = m.progress ? (done, total) => { self.postMessage({ id: m.id, type: "progress", done, total }); } : undefined;
       const opts = { onProgress, signal: c.signal };
       // A second worker still loading (it read the cache beside this one) is waited for.
-      const plain = m.type === "generate" || m.type === "generateBatch";
+      // Edits stay here alone: their attention control spans both branches.
+      const plain = m.type !== "edit";
       const h = plain && helperLoading
         ? await Promise.race([helperLoading, new Promise((r) => setTimeout(() => r(null), 15000))]) : null;
       if (h && helper === h) {

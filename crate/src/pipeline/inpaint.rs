@@ -10,7 +10,7 @@
 //! ([`super::inpaint_long`]).
 
 use super::request::GenerateRequest;
-use super::sample::{GenerateJob, Job, Latents};
+use super::sample::{GenerateJob, Job, Latents, SplitStep};
 use super::{Salad, SaladError};
 use crate::motion::Features;
 use burn::tensor::{Tensor, TensorData};
@@ -130,13 +130,18 @@ impl InpaintWindow {
         let z = self.inner.z.clone();
         self.inner.z = known * self.mask.clone() + z * (self.mask.clone().neg() + 1.0);
     }
+
+    /// The timestep the running step lands on (inner `None`: past the last, clean);
+    /// `None` once the window is done.
+    fn landing(&self) -> Option<Option<usize>> {
+        let (ddim, i) = self.inner.schedule();
+        ddim.timesteps.get(i).map(|&t| ddim.prev(t))
+    }
 }
 
 impl Job for InpaintWindow {
     fn step(&mut self, s: &Salad) {
-        let (ddim, i) = self.inner.schedule();
-        let Some(&t) = ddim.timesteps.get(i) else { return };
-        let landing = ddim.prev(t);
+        let Some(landing) = self.landing() else { return };
         self.inner.step(s);
         self.hold(landing);
     }
@@ -151,6 +156,23 @@ impl Job for InpaintWindow {
 
     fn latents(self) -> Vec<Latents> {
         self.inner.latents()
+    }
+}
+
+impl SplitStep for InpaintWindow {
+    fn pending(&mut self, s: &Salad) -> Option<(Tensor<4>, usize, Vec<usize>)> {
+        self.inner.pending(s)
+    }
+
+    fn conditional_velocity(&mut self, s: &Salad) -> Option<Tensor<4>> {
+        self.inner.conditional_velocity(s)
+    }
+
+    fn guided_update(&mut self, vc: Tensor<4>, vu: Tensor<4>) -> Result<(), SaladError> {
+        let Some(landing) = self.landing() else { return Ok(()) };
+        self.inner.guided_update(vc, vu)?;
+        self.hold(landing);
+        Ok(())
     }
 }
 

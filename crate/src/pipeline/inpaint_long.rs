@@ -8,7 +8,7 @@
 
 use super::inpaint::{InpaintRequest, InpaintWindow};
 use super::request::{GenerateRequest, Motion};
-use super::sample::{Job, Latents};
+use super::sample::{Job, Latents, SplitStep};
 use super::timeline::OVERLAP_TOKENS;
 use super::{Progress, Salad, SaladError};
 use crate::text::Tokens;
@@ -111,34 +111,42 @@ impl InpaintJob {
     }
 }
 
-impl Job for InpaintJob {
-    fn step(&mut self, s: &Salad) {
-        if self.failed.is_some() || self.finished == self.spans.len() {
-            return;
-        }
-        let k = self.finished;
-        let mut job = match self.current.take() {
-            Some(j) => j,
-            None => match self.start_window(s, k) {
-                Ok(Some(j)) => j,
+impl InpaintJob {
+    /// The running window, started if none runs; windows that hold only kept tokens
+    /// are copied on the way (their steps counted done). `None` once all are finished
+    /// or one could not start.
+    fn ready(&mut self, s: &Salad) -> Option<&mut InpaintWindow> {
+        while self.current.is_none() && self.failed.is_none() && self.finished < self.spans.len() {
+            let k = self.finished;
+            match self.start_window(s, k) {
+                Ok(Some(j)) => self.current = Some(j),
                 Ok(None) => {
                     self.copy(k);
                     self.done += self.generate.steps;
                     self.finished += 1;
-                    return;
                 }
-                Err(e) => return self.failed = Some(e),
-            },
-        };
-        job.step(s);
-        self.done += 1;
-        if job.done() < job.total() {
-            self.current = Some(job);
-            return;
+                Err(e) => self.failed = Some(e),
+            }
         }
-        let l = job.latents().remove(0);
-        self.join(k, l);
-        self.finished += 1;
+        self.current.as_mut()
+    }
+
+    /// After a step of the running window: count it, and join the window once it is done.
+    fn stepped(&mut self) {
+        self.done += 1;
+        if let Some(j) = self.current.take_if(|j| j.done() == j.total()) {
+            let l = j.latents().remove(0);
+            self.join(self.finished, l);
+            self.finished += 1;
+        }
+    }
+}
+
+impl Job for InpaintJob {
+    fn step(&mut self, s: &Salad) {
+        let Some(job) = self.ready(s) else { return };
+        job.step(s);
+        self.stepped();
     }
 
     fn done(&self) -> usize {
@@ -159,6 +167,23 @@ impl Job for InpaintJob {
             (None, Some(l)) if self.finished == self.spans.len() => vec![l],
             _ => Vec::new(),
         }
+    }
+}
+
+impl SplitStep for InpaintJob {
+    fn pending(&mut self, s: &Salad) -> Option<(Tensor<4>, usize, Vec<usize>)> {
+        self.ready(s)?.pending(s)
+    }
+
+    fn conditional_velocity(&mut self, s: &Salad) -> Option<Tensor<4>> {
+        self.current.as_mut()?.conditional_velocity(s)
+    }
+
+    fn guided_update(&mut self, vc: Tensor<4>, vu: Tensor<4>) -> Result<(), SaladError> {
+        let Some(job) = self.current.as_mut() else { return Ok(()) };
+        job.guided_update(vc, vu)?;
+        self.stepped();
+        Ok(())
     }
 }
 

@@ -17,7 +17,7 @@ pub use invert::InvertJob;
 pub use request::{
     AttentionMap, Edit, EditRequest, GenerateRequest, Limits, Motion, DEFAULT_GUIDANCE, DEFAULT_SOURCE_FRACTION,
 };
-pub use sample::{initial_noise, GenerateJob, Job, Latents, Progress};
+pub use sample::{initial_noise, GenerateJob, Job, Latents, Progress, SplitStep};
 pub use timeline::{Segment, TimelineRequest};
 
 use crate::denoiser::Denoiser;

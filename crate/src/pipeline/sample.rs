@@ -51,6 +51,40 @@ pub trait Job {
     fn latents(self) -> Vec<Latents>;
 }
 
+/// A job whose guided steps split in their two branches, for a host that computes
+/// the unconditional one elsewhere at the same time (the browser's second worker,
+/// [`Salad::unconditional_velocity`]): [`SplitStep::pending`], then
+/// [`SplitStep::conditional_velocity`] here while the other runs, then
+/// [`SplitStep::guided_update`] with both. Each step equals [`Job::step`]'s.
+pub trait SplitStep: Job {
+    /// This step's latents `[B, T, 7, C]`, timestep and each row's latent frames;
+    /// `None` when the job is done. A job of several windows starts the next one here.
+    fn pending(&mut self, s: &Salad) -> Option<(Tensor<4>, usize, Vec<usize>)>;
+    /// The conditional branch of the pending step (its cross-attention recorded for
+    /// the heat map); `None` when the job is done.
+    fn conditional_velocity(&mut self, s: &Salad) -> Option<Tensor<4>>;
+    /// Guidance from both branches' velocities and the update: the step is done.
+    fn guided_update(&mut self, vc: Tensor<4>, vu: Tensor<4>) -> Result<(), SaladError>;
+
+    /// One step with the unconditional velocity `vu` computed elsewhere; a `vu` of
+    /// the wrong shape is refused before anything runs.
+    fn step_with_unconditional(&mut self, s: &Salad, vu: Tensor<4>) -> Result<(), SaladError> {
+        let Some((z, ..)) = self.pending(s) else { return Ok(()) };
+        check_velocity("unconditional", &vu, &z)?;
+        match self.conditional_velocity(s) {
+            Some(vc) => self.guided_update(vc, vu),
+            None => Ok(()),
+        }
+    }
+}
+
+fn check_velocity(name: &str, v: &Tensor<4>, z: &Tensor<4>) -> Result<(), SaladError> {
+    if v.dims() == z.dims() {
+        return Ok(());
+    }
+    Err(SaladError::Argument(format!("the {name} velocity has shape {:?}, the latents {:?}", v.dims(), z.dims())))
+}
+
 /// Classifier-free guidance: `u + w (c − u)`.
 pub(crate) fn guide(cond: Tensor<4>, uncond: Tensor<4>, w: f64) -> Tensor<4> {
     uncond.clone() + (cond - uncond) * w
@@ -148,52 +182,26 @@ impl GenerateJob {
     pub fn schedule(&self) -> (&Ddim, usize) {
         (&self.ddim, self.next)
     }
+}
 
-    /// This step's latents `[B, T, 7, C]`, timestep and each row's latent frames, for a
-    /// host that computes the unconditional branch elsewhere (the browser's second
-    /// worker, [`Salad::unconditional_velocity`]); `None` when the job is done.
-    pub fn pending(&self) -> Option<(Tensor<4>, usize, &[usize])> {
-        self.ddim.timesteps.get(self.next).map(|&t| (self.z.clone(), t, self.frames.as_slice()))
+impl SplitStep for GenerateJob {
+    fn pending(&mut self, _: &Salad) -> Option<(Tensor<4>, usize, Vec<usize>)> {
+        self.ddim.timesteps.get(self.next).map(|&t| (self.z.clone(), t, self.frames.clone()))
     }
 
-    /// One step with the unconditional velocity `vu` computed elsewhere: only the
-    /// conditional branch runs here, then guidance and the DDIM update as in `step`.
-    pub fn step_with_unconditional(&mut self, s: &Salad, vu: Tensor<4>) -> Result<(), SaladError> {
-        self.check_velocity("unconditional", &vu)?;
-        match self.conditional_velocity(s) {
-            Some(vc) => self.guided_update(vc, vu),
-            None => Ok(()),
-        }
-    }
-
-    /// The conditional branch of this step alone (its cross-attention recorded for
-    /// the heat map); `None` when the job is done. A host that runs the
-    /// unconditional branch elsewhere calls this meanwhile, then `guided_update`.
-    pub fn conditional_velocity(&mut self, s: &Salad) -> Option<Tensor<4>> {
+    fn conditional_velocity(&mut self, s: &Salad) -> Option<Tensor<4>> {
         let &step = self.ddim.timesteps.get(self.next)?;
         let b = self.frames.len();
         Some(s.denoiser.forward_batch(self.z.clone(), &vec![step; b], &self.cond.narrow(b, b), &mut self.heat))
     }
 
-    /// Guidance from both branches' velocities and the DDIM update: the step is done.
-    pub fn guided_update(&mut self, vc: Tensor<4>, vu: Tensor<4>) -> Result<(), SaladError> {
+    fn guided_update(&mut self, vc: Tensor<4>, vu: Tensor<4>) -> Result<(), SaladError> {
         let Some(&step) = self.ddim.timesteps.get(self.next) else { return Ok(()) };
-        self.check_velocity("unconditional", &vu)?;
-        self.check_velocity("conditional", &vc)?;
+        check_velocity("unconditional", &vu, &self.z)?;
+        check_velocity("conditional", &vc, &self.z)?;
         self.z = self.ddim.step(guide(vc, vu, self.guidance), step, self.z.clone());
         self.next += 1;
         Ok(())
-    }
-
-    fn check_velocity(&self, name: &str, v: &Tensor<4>) -> Result<(), SaladError> {
-        if v.dims() == self.z.dims() {
-            return Ok(());
-        }
-        Err(SaladError::Argument(format!(
-            "the {name} velocity has shape {:?}, the latents {:?}",
-            v.dims(),
-            self.z.dims()
-        )))
     }
 }
 

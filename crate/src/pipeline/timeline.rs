@@ -10,7 +10,7 @@
 
 use super::inpaint::{InpaintWindow, Keep};
 use super::request::{GenerateRequest, Limits, Motion};
-use super::sample::{GenerateJob, Job, Latents};
+use super::sample::{GenerateJob, Job, Latents, SplitStep};
 use super::{Progress, Salad, SaladError};
 use crate::text::Tokens;
 use burn::tensor::Tensor;
@@ -122,17 +122,17 @@ enum WindowJob {
 }
 
 impl WindowJob {
-    /// One step; true once the window is done.
-    fn step(&mut self, s: &Salad) -> bool {
+    fn split(&mut self) -> &mut dyn SplitStep {
         match self {
-            WindowJob::First(j) => {
-                j.step(s);
-                j.done() == j.total()
-            }
-            WindowJob::Next(j) => {
-                j.step(s);
-                j.done() == j.total()
-            }
+            WindowJob::First(j) => j.as_mut(),
+            WindowJob::Next(j) => j.as_mut(),
+        }
+    }
+
+    fn finished(&self) -> bool {
+        match self {
+            WindowJob::First(j) => j.done() == j.total(),
+            WindowJob::Next(j) => j.done() == j.total(),
         }
     }
 
@@ -184,26 +184,23 @@ impl TimelineJob {
     }
 }
 
-impl Job for TimelineJob {
-    fn step(&mut self, s: &Salad) {
-        if self.failed.is_some() || self.done >= self.total() {
-            return;
-        }
-        let (k, mut job) = match self.current.take() {
-            Some(c) => c,
-            None => {
-                let k = self.finished;
-                match self.start_window(s, k) {
-                    Ok(j) => (k, j),
-                    Err(e) => return self.failed = Some(e),
-                }
+impl TimelineJob {
+    /// The running window, started if none runs; `None` once all are finished or one
+    /// could not start.
+    fn ready(&mut self, s: &Salad) -> Option<&mut WindowJob> {
+        if self.current.is_none() && self.failed.is_none() && self.finished < self.windows.len() {
+            match self.start_window(s, self.finished) {
+                Ok(j) => self.current = Some((self.finished, j)),
+                Err(e) => self.failed = Some(e),
             }
-        };
-        self.done += 1;
-        if !job.step(s) {
-            self.current = Some((k, job));
-            return;
         }
+        self.current.as_mut().map(|(_, j)| j)
+    }
+
+    /// After a step of the running window: count it, and join the window once it is done.
+    fn stepped(&mut self) {
+        self.done += 1;
+        let Some((k, job)) = self.current.take_if(|(_, j)| j.finished()) else { return };
         let z = job.latent();
         let new = self.windows[k].new;
         // The tokens before the seam come out as kept; from the seam on, the new window's.
@@ -215,6 +212,14 @@ impl Job for TimelineJob {
             }
         });
         self.finished += 1;
+    }
+}
+
+impl Job for TimelineJob {
+    fn step(&mut self, s: &Salad) {
+        let Some(job) = self.ready(s) else { return };
+        job.split().step(s);
+        self.stepped();
     }
 
     fn done(&self) -> usize {
@@ -238,6 +243,23 @@ impl Job for TimelineJob {
         let rows = z.dims()[1] * 7;
         let heat = Tensor::zeros([rows, self.tokens.len()], &z.device());
         vec![Latents { z, heat, tokens: self.tokens }]
+    }
+}
+
+impl SplitStep for TimelineJob {
+    fn pending(&mut self, s: &Salad) -> Option<(Tensor<4>, usize, Vec<usize>)> {
+        self.ready(s)?.split().pending(s)
+    }
+
+    fn conditional_velocity(&mut self, s: &Salad) -> Option<Tensor<4>> {
+        self.current.as_mut()?.1.split().conditional_velocity(s)
+    }
+
+    fn guided_update(&mut self, vc: Tensor<4>, vu: Tensor<4>) -> Result<(), SaladError> {
+        let Some((_, job)) = self.current.as_mut() else { return Ok(()) };
+        job.split().guided_update(vc, vu)?;
+        self.stepped();
+        Ok(())
     }
 }
 

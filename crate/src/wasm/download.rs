@@ -63,7 +63,7 @@ pub(super) async fn fetch_bundle(base: &str, cache: bool, on_progress: &JsValue)
 }
 
 impl Downloaded {
-    /// Keep the files for the next visit (after the model was built from them).
+    /// Keep the files for the next visit (and for a second worker).
     /// A full disk or a private window only costs the cache, so this never fails.
     pub async fn store(&self) {
         if let Err(e) = store_files(&self.base, &self.manifest, &self.list, &self.raw).await {

@@ -12,13 +12,13 @@
 
 use super::engine;
 use super::generator::{
-    default_guidance, default_steps, parse_fields, prop, salad_error, start, ticker, Generator, Inner,
+    default_guidance, default_steps, parse_fields, prop, salad_error, start, ticker, unconditional_fn, Generator, Inner,
 };
 use super::js_error;
 use super::motion_js::{motion_from_js, motion_to_js};
 use crate::motion::Features;
 use crate::pipeline::{
-    GenerateRequest, InpaintRequest, Job, Keep, Motion, Salad, SaladError, Segment, TimelineRequest,
+    GenerateRequest, InpaintRequest, Keep, Motion, Salad, SaladError, Segment, SplitStep, TimelineRequest,
 };
 use serde::Deserialize;
 use std::rc::Rc;
@@ -69,18 +69,21 @@ pub(super) fn source_features(m: &Motion, s: &Salad, what: &str) -> Result<Featu
     Ok(Features { dim, data: m.features[..frames * dim].to_vec() })
 }
 
-/// One motion from a job: the generator marked busy, progress after every step.
-async fn drive<J: Job>(
+/// One motion from a job: the generator marked busy, progress after every step, and
+/// guidance split over two workers with `{ unconditional }` as generate's.
+async fn drive<J: SplitStep>(
     inner: &Rc<Inner>,
-    on_progress: JsValue,
+    options: JsValue,
     foot_lock: Option<bool>,
     job: impl FnOnce(&Salad) -> Result<J, SaladError>,
 ) -> Result<JsValue, JsValue> {
-    let mut ticker = ticker(inner, on_progress)?;
+    let split = unconditional_fn(&options)?;
+    let mut ticker = ticker(inner, options)?;
     let busy = start(inner)?;
     let s = &inner.salad;
     let job = job(s).map_err(salad_error)?;
-    let m = engine::run_one(s, job, foot_lock.unwrap_or(s.foot_lock), &mut ticker).await.map_err(salad_error)?;
+    let lock = foot_lock.unwrap_or(s.foot_lock);
+    let m = engine::run_one_split(s, job, lock, &mut ticker, split.as_ref()).await.map_err(salad_error)?;
     drop(busy);
     Ok(motion_to_js(&m))
 }

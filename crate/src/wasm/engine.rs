@@ -6,7 +6,7 @@
 //! `Salad::edit` on the same bundle.
 
 use super::generator::describe;
-use crate::pipeline::{EditRequest, GenerateRequest, Job, Latents, Motion, Salad, SaladError};
+use crate::pipeline::{EditRequest, GenerateRequest, Job, Latents, Motion, Salad, SaladError, SplitStep};
 use burn::tensor::{Tensor, TensorData};
 use js_sys::{Array, Float32Array, Function, Promise, Uint32Array};
 use wasm_bindgen::{JsCast, JsValue};
@@ -54,38 +54,20 @@ async fn run(
     Ok(out)
 }
 
-/// A job that makes one motion, to the end.
-pub async fn run_one(
+/// A job driven to the end; with `unconditional`, a JS function `(z, dims, t, frames)
+/// => Promise<Float32Array>` (salad-web/worker's second worker), each step's
+/// unconditional branch is computed there while this thread computes the
+/// conditional one: the two halves of classifier-free guidance on two cores.
+pub async fn run_split(
     s: &Salad,
-    job: impl Job,
-    foot_lock: bool,
-    ticker: &mut impl Ticker,
-) -> Result<Motion, SaladError> {
-    run(s, job, foot_lock, ticker)
-        .await?
-        .into_iter()
-        .next()
-        .ok_or_else(|| SaladError::Argument("the job made no motion (a timeline window could not start)".into()))
-}
-
-/// `Salad::generate` of one request or a batch (`Salad::start_generate_batch`: same
-/// steps and guidance, each motion equal to its own generation), asynchronously.
-/// With `unconditional`, a JS function `(z, dims, t, frames) => Promise<Float32Array>`
-/// (salad-web/worker's second worker), each step's unconditional branch is computed
-/// there while this thread computes the conditional one: the two halves of
-/// classifier-free guidance on two cores.
-pub async fn generate(
-    s: &Salad,
-    rs: &[GenerateRequest],
+    mut job: impl SplitStep,
     foot_lock: bool,
     ticker: &mut impl Ticker,
     unconditional: Option<&Function>,
 ) -> Result<Vec<Motion>, SaladError> {
-    let job = s.start_generate_batch(rs)?;
     let Some(unconditional) = unconditional else { return run(s, job, foot_lock, ticker).await };
     let fail = |e: &JsValue| SaladError::Argument(format!("the unconditional branch failed: {}", describe(e)));
-    let mut job = job;
-    while let Some((z, t, frames)) = job.pending() {
+    while let Some((z, t, frames)) = job.pending(s) {
         let (dims, device) = (z.dims(), z.device());
         let frames: Vec<u32> = frames.iter().map(|&f| f as u32).collect();
         let host = read(z).await?;
@@ -122,6 +104,34 @@ pub async fn generate(
         out.push(finish(s, l, foot_lock).await?);
     }
     Ok(out)
+}
+
+/// [`run_split`] of a job that makes one motion.
+pub async fn run_one_split(
+    s: &Salad,
+    job: impl SplitStep,
+    foot_lock: bool,
+    ticker: &mut impl Ticker,
+    unconditional: Option<&Function>,
+) -> Result<Motion, SaladError> {
+    run_split(s, job, foot_lock, ticker, unconditional)
+        .await?
+        .into_iter()
+        .next()
+        .ok_or_else(|| SaladError::Argument("the job made no motion (a window could not start)".into()))
+}
+
+/// `Salad::generate` of one request or a batch (`Salad::start_generate_batch`: same
+/// steps and guidance, each motion equal to its own generation), asynchronously,
+/// the unconditional branch elsewhere as [`run_split`]'s.
+pub async fn generate(
+    s: &Salad,
+    rs: &[GenerateRequest],
+    foot_lock: bool,
+    ticker: &mut impl Ticker,
+    unconditional: Option<&Function>,
+) -> Result<Vec<Motion>, SaladError> {
+    run_split(s, s.start_generate_batch(rs)?, foot_lock, ticker, unconditional).await
 }
 
 /// The edit of a real motion's latent `z0`: DDIM inversion under the request's

@@ -380,8 +380,8 @@ async fn generate_all(inner: &Rc<Inner>, rs: Vec<JsGenerate>, options: JsValue) 
 /// The most motions one generateBatch makes (memory and time grow with it).
 const MAX_BATCH: u32 = 8;
 
-/// `{ unconditional }` of generate's options: the other worker's half of guidance.
-fn unconditional_fn(options: &JsValue) -> Result<Option<Function>, JsValue> {
+/// `{ unconditional }` of the run options: the other worker's half of guidance.
+pub(super) fn unconditional_fn(options: &JsValue) -> Result<Option<Function>, JsValue> {
     if !options.is_object() || options.is_function() {
         return Ok(None);
     }
@@ -413,13 +413,13 @@ export interface EditRequest extends Omit<GenerateRequest, "frames"> {
 export interface AttentionMap { words: string[]; parts: string[]; frames: number; data: Float32Array; }
 export interface Motion { fps: number; frames: number; joints: Float32Array; features: Float32Array; attention: AttentionMap; }
 export interface EditResult { source: Motion; edited: Motion; }
-export interface LoadProgress { phase: "download" | "build"; file?: string; loaded?: number; total?: number; cached?: boolean; }
+export interface LoadProgress { phase: "download" | "build"; file?: string; loaded?: number; total?: number; cached?: boolean; backend?: "webgpu" | "cpu"; }
 export interface GeneratorOptions { backend?: "auto" | "webgpu" | "cpu"; cpu?: "ndarray" | "flex"; cache?: boolean; onProgress?: (p: LoadProgress) => void; }
 export interface Limits { min_frames: number; max_frames: number; max_steps: number; max_guidance: number; max_long_frames: number; }
 export type StepCallback = (done: number, total: number) => boolean | void;
 export interface RunOptions {
   onProgress?: StepCallback; signal?: AbortSignal;
-  /** generate only: each step's unconditional branch from elsewhere (salad-web/worker's second worker, Generator.unconditionalVelocity). */
+  /** generate, generateBatch, inpaint and timeline: each step's unconditional branch from elsewhere (salad-web/worker's second worker, Generator.unconditionalVelocity). */
   unconditional?: (z: Float32Array, dims: number[], t: number, frames: Uint32Array) => Promise<Float32Array>;
 }
 export type BodyPart = "root" | "left_leg" | "right_leg" | "spine" | "left_arm" | "right_arm" | "head" | "legs" | "arms" | "lower" | "upper";
@@ -441,7 +441,7 @@ impl Generator {
         o: &Options,
     ) -> Result<Generator, JsValue> {
         let (device, backend, reason) = choose(&o.backend, &o.cpu).await?;
-        report(&o.on_progress, &[("phase", "build".into())]);
+        report(&o.on_progress, &[("phase", "build".into()), ("backend", backend.as_str().into())]);
         yield_now().await;
         let salad = Salad::from_checked_files(&files, checked, &device).map_err(salad_error)?;
         Ok(Generator {
@@ -475,10 +475,11 @@ impl Generator {
     }
 
     /// A generator from a bundle served at `base_url` (a folder URL such as
-    /// `"model/"`). The files download in parallel and are kept in the Cache API
-    /// under their checksums (`cache: false` turns that off): a second visit reads
-    /// them from disk, offline too, and a new bundle replaces the old.
-    /// `onProgress` receives `{ phase: "download", file, loaded, total, cached }`, then `{ phase: "build" }`.
+    /// `"model/"`). The files download in parallel and, once their checksums hold,
+    /// are kept in the Cache API under them (`cache: false` turns that off): a
+    /// second visit reads them from disk, offline too, and a new bundle replaces the old.
+    /// `onProgress` receives `{ phase: "download", file, loaded, total, cached }`, then
+    /// `{ phase: "build", backend }` (the files are in the cache by then).
     #[wasm_bindgen(js_name = fromUrl)]
     pub async fn from_url(
         base_url: String,
@@ -488,12 +489,13 @@ impl Generator {
         let base = if base_url.is_empty() || base_url.ends_with('/') { base_url } else { format!("{base_url}/") };
         let progress = o.on_progress.clone().map(JsValue::from).unwrap_or(JsValue::NULL);
         let mut got = download::fetch_bundle(&base, o.cache, &progress).await?;
-        let files = std::mem::take(&mut got.files);
-        let g = Self::build(files, &got.verified, &o).await?;
+        // Stored before the build, so salad-web/worker's second worker can read the
+        // cache while this one builds (a first visit too).
         if o.cache {
             got.store().await;
         }
-        Ok(g)
+        let files = std::mem::take(&mut got.files);
+        Self::build(files, &got.verified, &o).await
     }
 
     /// Delete every model file `fromUrl` has cached; resolves to whether there was a cache.
