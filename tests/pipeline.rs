@@ -479,12 +479,34 @@ fn inpainting_keeps_the_chosen_tokens_and_refuses_bad_keep_sets() {
         m.run(m.start_inpaint(z, &r)?, &mut none()).map(|mut l| l.remove(0).z)
     };
     // Frames 0-16 are tokens 0-3; legs are parts 1 and 2.
-    let out = inpaint(Keep { frames: vec![[0, 16]], parts: vec!["legs".into()], blend: 0 }, z0.clone()).unwrap();
+    let out =
+        inpaint(Keep { frames: vec![[0, 16]], parts: vec!["legs".into()], ..Keep::default() }, z0.clone()).unwrap();
     let diff = |a: burn::tensor::Tensor<4>, b: burn::tensor::Tensor<4>| -> f32 { (a - b).abs().max().into_scalar() };
     assert!(diff(out.clone().narrow(1, 0, 4), z0.clone().narrow(1, 0, 4)) < 1e-6, "kept frames");
     assert!(diff(out.clone().narrow(2, 1, 2), z0.clone().narrow(2, 1, 2)) < 1e-6, "kept legs");
     let free = out.clone().narrow(1, 4, 8).narrow(2, 3, 4);
     assert!(diff(free, z0.clone().narrow(1, 4, 8).narrow(2, 3, 4)) > 1e-3, "the rest is regenerated");
+    // RePaint's resampling: every step but the last runs twice, counted in the progress;
+    // the kept tokens hold, the rest differs from one pass, the same seed repeats it.
+    let twice = Keep { frames: vec![[0, 16]], resample: 1, ..Keep::default() };
+    let rr =
+        InpaintRequest { generate: GenerateRequest { prompt: "a person sits down".into(), ..r.clone() }, keep: twice };
+    let mut seen = Vec::new();
+    let resampled = m
+        .run(m.start_inpaint(z0.clone(), &rr).unwrap(), &mut |d: usize, t: usize| {
+            seen.push((d, t));
+            true
+        })
+        .unwrap()
+        .remove(0)
+        .z;
+    assert_eq!(seen.len(), 2 * r.steps - 1, "{seen:?}");
+    assert_eq!(*seen.last().unwrap(), (2 * r.steps - 1, 2 * r.steps - 1));
+    assert!(diff(resampled.clone().narrow(1, 0, 4), z0.clone().narrow(1, 0, 4)) < 1e-6, "kept frames, resampled");
+    let once = inpaint(Keep { frames: vec![[0, 16]], ..Keep::default() }, z0.clone()).unwrap();
+    assert!(diff(resampled.clone(), once) > 1e-3, "resampling changes what is regenerated");
+    let again = m.run(m.start_inpaint(z0.clone(), &rr).unwrap(), &mut none()).unwrap().remove(0).z;
+    assert_eq!(diff(again, resampled), 0.0, "same seed, same resampled motion");
     // A user's motion file as the source: a BVH written by the exporter, read back.
     let motion = m.finish(source).unwrap();
     let dir = std::env::temp_dir().join(format!("salad-inpaint-{}", std::process::id()));
@@ -512,6 +534,7 @@ fn inpainting_keeps_the_chosen_tokens_and_refuses_bad_keep_sets() {
     assert!(err(Keep::default(), z0.clone()).contains("nothing is kept"));
     assert!(err(Keep { frames: vec![[0, 400]], ..Keep::default() }, z0.clone()).contains("0-400"));
     assert!(err(Keep { parts: vec!["tail".into()], ..Keep::default() }, z0.clone()).contains("tail"));
+    assert!(err(Keep { frames: vec![[0, 8]], resample: 5, ..Keep::default() }, z0.clone()).contains("resample"));
     assert!(err(Keep { frames: vec![[0, 8]], ..Keep::default() }, z0.clone().narrow(1, 0, 6)).contains("source latent"));
     assert!(m.generate(&req("a person walks"), &mut none()).is_ok());
 }
@@ -780,8 +803,8 @@ fn the_unconditional_branch_apart_gives_the_batched_steps() {
         &m.device(),
     );
     let generate = GenerateRequest { frames: 240, steps: 3, ..req("a person sits down") };
-    for frames in [vec![[0, 40], [200, 240]], vec![[0, 200]]] {
-        let r = InpaintRequest { generate: generate.clone(), keep: Keep { frames, ..Keep::default() } };
+    for (frames, resample) in [(vec![[0, 40], [200, 240]], 0), (vec![[0, 200]], 0), (vec![[0, 40]], 1)] {
+        let r = InpaintRequest { generate: generate.clone(), keep: Keep { frames, resample, ..Keep::default() } };
         let stepped = m.run(m.start_inpaint(z.clone(), &r).unwrap(), &mut none()).unwrap();
         same(split_run(m, m.start_inpaint(z.clone(), &r).unwrap()), stepped, "inpainting");
     }

@@ -41,7 +41,7 @@ fn write_browser_reference() {
     let z = s.encode(&salad::motion::Features { dim: 263, data: m.features.clone() }).expect("encode");
     let ir = InpaintRequest {
         generate: GenerateRequest { prompt: "a person sits down".into(), ..req.clone() },
-        keep: Keep { frames: vec![[0, 12]], parts: vec!["legs".into()], blend: 0 },
+        keep: Keep { frames: vec![[0, 12]], parts: vec!["legs".into()], ..Keep::default() },
     };
     let inpainted = s.inpaint(z, &ir, &mut |_: usize, _: usize| true).expect("inpaint");
     let tr = TimelineRequest {

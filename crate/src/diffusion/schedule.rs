@@ -56,6 +56,13 @@ impl NoiseSchedule {
         x0 * a + noise * b
     }
 
+    /// Forward noising of a noisy `x` from timestep `from` on to the noisier `to`:
+    /// x_to = √(ᾱ_to/ᾱ_from) x_from + √(1 − ᾱ_to/ᾱ_from) ε (RePaint's jump back).
+    pub fn renoise(&self, x: Tensor<4>, noise: Tensor<4>, from: usize, to: usize) -> Tensor<4> {
+        let r = self.alphas_cumprod[to] / self.alphas_cumprod[from];
+        x * r.sqrt() as f32 + noise * (1.0 - r).max(0.0).sqrt() as f32
+    }
+
     /// The v-prediction target: v = √ᾱ ε − √(1−ᾱ) x_0.
     pub fn velocity(&self, x0: Tensor<4>, noise: Tensor<4>, t: &[usize]) -> Tensor<4> {
         let (a, b) = self.coefficients(t, &x0.device());
@@ -74,6 +81,23 @@ impl NoiseSchedule {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn renoising_lands_on_the_noisier_marginal() {
+        // x_from = √ᾱ_from x0 + √(1−ᾱ_from) e1, then on to `to` with e2: x0's share is
+        // √ᾱ_to and the two noises' variances sum to 1 − ᾱ_to.
+        let s = NoiseSchedule::salad();
+        let d = Device::default();
+        let one = |v: f32| Tensor::<4>::from_data(TensorData::new(vec![v], [1, 1, 1, 1]), &d);
+        let scalar = |t: Tensor<4>| t.into_data().convert::<f32>().try_to_vec::<f32>().unwrap()[0] as f64;
+        let (from, to) = (300, 320);
+        let a = &s.alphas_cumprod;
+        let x0_share = scalar(s.renoise(s.add_noise(one(1.0), one(0.0), &[from]), one(0.0), from, to));
+        assert!((x0_share - a[to].sqrt()).abs() < 1e-6, "{x0_share}");
+        let e1 = scalar(s.renoise(s.add_noise(one(0.0), one(1.0), &[from]), one(0.0), from, to));
+        let e2 = scalar(s.renoise(one(0.0), one(1.0), from, to));
+        assert!((e1 * e1 + e2 * e2 - (1.0 - a[to])).abs() < 1e-6);
+    }
 
     #[test]
     fn closed_form_values() {

@@ -102,7 +102,7 @@ fn check(c: RawCase) -> Result<EditCase, EditCaseError> {
             let keep = Keep {
                 frames: c.keep_frames.clone().unwrap_or_default(),
                 parts: c.keep_parts.clone().unwrap_or_default(),
-                blend: 0,
+                ..Keep::default()
             };
             if keep.frames.is_empty() && keep.parts.is_empty() {
                 return Err(bad("kind inpaint needs keep_parts or keep_frames".into()));

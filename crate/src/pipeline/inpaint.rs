@@ -62,6 +62,19 @@ pub struct Keep {
     /// the source's share rising linearly away from the seam.
     #[serde(default)]
     pub blend: usize,
+    /// Every step but the last is run this many more times, its result noised
+    /// back up in between (RePaint's resampling), so what is regenerated
+    /// agrees better with what is kept; each costs one more pass of the steps.
+    #[serde(default)]
+    pub resample: usize,
+}
+
+/// The most extra passes of [`Keep::resample`].
+pub const MAX_RESAMPLE: usize = 4;
+
+/// Denoiser passes of a window of `steps` steps, each but the last run `1 + resample` times.
+pub(crate) fn passes(steps: usize, resample: usize) -> usize {
+    steps + resample * steps.saturating_sub(1)
 }
 
 impl Keep {
@@ -92,6 +105,12 @@ impl Keep {
                 (0..t).for_each(|tok| m[tok * 7 + p] = 1.0);
             }
         }
+        if self.resample > MAX_RESAMPLE {
+            return Err(SaladError::Argument(format!(
+                "resample takes 0 to {MAX_RESAMPLE} extra passes, got {}",
+                self.resample
+            )));
+        }
         if !kept.contains(&true) && self.parts.is_empty() {
             return Err(SaladError::Argument("nothing is kept: give frames or body parts to keep".into()));
         }
@@ -118,6 +137,12 @@ pub struct InpaintWindow {
     source: Tensor<4>,
     noise: Tensor<4>,
     mask: Tensor<4>,
+    /// Extra passes of each step ([`Keep::resample`]), this step's pass, passes done,
+    /// and the seed of the noise that steps back.
+    resample: usize,
+    pass: usize,
+    passes: usize,
+    seed: u64,
 }
 
 impl InpaintWindow {
@@ -137,21 +162,43 @@ impl InpaintWindow {
         let (ddim, i) = self.inner.schedule();
         ddim.timesteps.get(i).map(|&t| ddim.prev(t))
     }
+
+    /// After a pass of the running step: hold the kept tokens, and step back for
+    /// the next pass if one is left.
+    fn stepped(&mut self, landing: Option<usize>) {
+        self.hold(landing);
+        self.passes += 1;
+        if self.pass == self.resample || landing.is_none() {
+            self.pass = 0;
+            return;
+        }
+        self.pass += 1;
+        let (_, next) = self.inner.schedule();
+        let [_, t, _, c] = self.inner.z.dims();
+        let key = (next as u64) << 8 | self.pass as u64;
+        let noise = super::sample::initial_noise(
+            self.seed ^ key.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            t,
+            c,
+            &self.inner.z.device(),
+        );
+        self.inner.step_back(noise);
+    }
 }
 
 impl Job for InpaintWindow {
     fn step(&mut self, s: &Salad) {
         let Some(landing) = self.landing() else { return };
         self.inner.step(s);
-        self.hold(landing);
+        self.stepped(landing);
     }
 
     fn done(&self) -> usize {
-        self.inner.done()
+        self.passes
     }
 
     fn total(&self) -> usize {
-        self.inner.total()
+        passes(self.inner.total(), self.resample)
     }
 
     fn latents(self) -> Vec<Latents> {
@@ -171,7 +218,7 @@ impl SplitStep for InpaintWindow {
     fn guided_update(&mut self, vc: Tensor<4>, vu: Tensor<4>) -> Result<(), SaladError> {
         let Some(landing) = self.landing() else { return Ok(()) };
         self.inner.guided_update(vc, vu)?;
-        self.hold(landing);
+        self.stepped(landing);
         Ok(())
     }
 }
@@ -203,11 +250,13 @@ impl Salad {
     }
 
     /// One window's inpainting: `mask` `[T · 7]` holds each token's share of the
-    /// source (1 kept, 0 regenerated); `g.frames` must be the source's and within one window.
+    /// source (1 kept, 0 regenerated), `resample` as [`Keep::resample`]; `g.frames`
+    /// must be the source's and within one window.
     pub(crate) fn start_inpaint_window(
         &self,
         source: Tensor<4>,
         mask: Vec<f32>,
+        resample: usize,
         g: &GenerateRequest,
     ) -> Result<InpaintWindow, SaladError> {
         self.check(g)?;
@@ -224,7 +273,7 @@ impl Salad {
         // The generation's own initial noise also noises the kept tokens.
         let inner = self.start_generate(g)?;
         let (noise, first) = (inner.z.clone(), inner.schedule().0.timesteps[0]);
-        let mut job = InpaintWindow { inner, source, noise, mask };
+        let mut job = InpaintWindow { inner, source, noise, mask, resample, pass: 0, passes: 0, seed: g.seed };
         job.hold(Some(first));
         Ok(job)
     }
@@ -236,18 +285,18 @@ mod tests {
 
     #[test]
     fn keep_sets_become_token_masks() {
-        let k = Keep { frames: vec![[0, 9]], parts: vec![], blend: 0 };
+        let k = Keep { frames: vec![[0, 9]], ..Keep::default() };
         let m = k.mask(16).unwrap();
         assert!(m[..21].iter().all(|&v| v == 1.0) && m[21..].iter().all(|&v| v == 0.0), "frames 0-9 touch tokens 0-2");
         let ramp = Keep { blend: 2, ..k.clone() }.mask(16).unwrap();
         assert_eq!([ramp[0], ramp[7], ramp[14], ramp[21]], [1.0, 2.0 / 3.0, 1.0 / 3.0, 0.0], "a ramp into the seam");
-        let k = Keep { frames: vec![], parts: vec!["legs".into(), "root".into()], blend: 2 };
+        let k = Keep { parts: vec!["legs".into(), "root".into()], blend: 2, ..Keep::default() };
         let m = k.mask(8).unwrap();
         assert_eq!(&m[..7], &[1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0]);
         assert_eq!(m[..7], m[7..]);
         let err = |k: Keep, frames: usize| k.mask(frames).unwrap_err().to_string();
         assert!(err(Keep::default(), 16).contains("nothing is kept"));
-        assert!(err(Keep { frames: vec![[0, 16]], parts: vec![], blend: 0 }, 16).contains("nothing is left"));
+        assert!(err(Keep { frames: vec![[0, 16]], ..Keep::default() }, 16).contains("nothing is left"));
         assert!(err(Keep { frames: vec![[8, 40]], ..Keep::default() }, 16).contains("8-40"));
         assert!(err(Keep { frames: vec![[5, 5]], ..Keep::default() }, 16).contains("5-5"));
         assert!(err(Keep { parts: vec!["tail".into()], ..Keep::default() }, 16).contains("\"tail\""));

@@ -6,7 +6,7 @@
 //! the source, and regenerates the rest. The windows' latents join into one
 //! sequence that the VAE decodes at once, so no seam is blended.
 
-use super::inpaint::{InpaintRequest, InpaintWindow};
+use super::inpaint::{passes, InpaintRequest, InpaintWindow};
 use super::request::{GenerateRequest, Motion};
 use super::sample::{Job, Latents, SplitStep};
 use super::timeline::OVERLAP_TOKENS;
@@ -39,6 +39,8 @@ pub struct InpaintJob {
     /// The source latent `[1, T, 7, C]` and each token's kept share `[T · 7]`.
     source: Tensor<4>,
     mask: Vec<f32>,
+    /// Extra passes of each step (`Keep::resample`).
+    resample: usize,
     spans: Vec<[usize; 2]>,
     current: Option<InpaintWindow>,
     /// The joined result so far (tokens up to the last finished window's end).
@@ -84,7 +86,7 @@ impl InpaintJob {
             seed: self.generate.seed.wrapping_add(k as u64),
             ..self.generate.clone()
         };
-        s.start_inpaint_window(source, mask, &g).map(Some)
+        s.start_inpaint_window(source, mask, self.resample, &g).map(Some)
     }
 
     /// Append window `k`'s latents (its new tokens, and their rows of the heat map).
@@ -122,7 +124,7 @@ impl InpaintJob {
                 Ok(Some(j)) => self.current = Some(j),
                 Ok(None) => {
                     self.copy(k);
-                    self.done += self.generate.steps;
+                    self.done += passes(self.generate.steps, self.resample);
                     self.finished += 1;
                 }
                 Err(e) => self.failed = Some(e),
@@ -158,7 +160,7 @@ impl Job for InpaintJob {
     }
 
     fn total(&self) -> usize {
-        self.spans.len() * self.generate.steps
+        self.spans.len() * passes(self.generate.steps, self.resample)
     }
 
     /// The joined latents; none if a window failed.
@@ -219,6 +221,7 @@ impl Salad {
             tokens,
             source,
             mask,
+            resample: r.keep.resample,
             spans,
             current: None,
             joined: None,

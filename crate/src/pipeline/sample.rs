@@ -182,6 +182,18 @@ impl GenerateJob {
     pub fn schedule(&self) -> (&Ddim, usize) {
         (&self.ddim, self.next)
     }
+
+    /// Undo the last step's progress by noising its result back up to the timestep
+    /// it started from, with `noise` (RePaint's resampling): that step runs again.
+    /// False (nothing changed) before the first step or after the last, clean one.
+    pub(crate) fn step_back(&mut self, noise: Tensor<4>) -> bool {
+        let Some(i) = self.next.checked_sub(1) else { return false };
+        let t = self.ddim.timesteps[i];
+        let Some(landed) = self.ddim.prev(t) else { return false };
+        self.z = self.ddim.schedule.renoise(self.z.clone(), noise, landed, t);
+        self.next = i;
+        true
+    }
 }
 
 impl SplitStep for GenerateJob {

@@ -177,8 +177,8 @@ impl TimelineJob {
                 let [_, t, parts, c] = prev.dims();
                 let tail = prev.clone().narrow(1, t - OVERLAP_TOKENS, OVERLAP_TOKENS);
                 let source = Tensor::cat(vec![tail, Tensor::zeros([1, w.new, parts, c], &prev.device())], 1);
-                let keep = Keep { frames: vec![[0, 4 * OVERLAP_TOKENS]], parts: vec![], blend: SEAM_TOKENS };
-                WindowJob::Next(Box::new(s.start_inpaint_window(source, keep.mask(g.frames)?, &g)?))
+                let keep = Keep { frames: vec![[0, 4 * OVERLAP_TOKENS]], blend: SEAM_TOKENS, ..Keep::default() };
+                WindowJob::Next(Box::new(s.start_inpaint_window(source, keep.mask(g.frames)?, keep.resample, &g)?))
             }
         })
     }

@@ -423,7 +423,7 @@ export interface RunOptions {
   unconditional?: (z: Float32Array, dims: number[], t: number, frames: Uint32Array) => Promise<Float32Array>;
 }
 export type BodyPart = "root" | "left_leg" | "right_leg" | "spine" | "left_arm" | "right_arm" | "head" | "legs" | "arms" | "lower" | "upper";
-export interface Keep { frames?: [number, number][]; parts?: BodyPart[]; blend?: number; }
+export interface Keep { frames?: [number, number][]; parts?: BodyPart[]; blend?: number; resample?: number; }
 export interface InpaintRequest { prompt: string; source: Motion; keep: Keep; steps?: number; guidance?: number; seed?: number; foot_lock?: boolean; }
 export interface Segment { prompt: string; start: number; end: number; }
 export interface TimelineRequest { segments: Segment[]; steps?: number; guidance?: number; seed?: number; foot_lock?: boolean; }

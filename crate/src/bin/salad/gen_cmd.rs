@@ -297,6 +297,10 @@ pub struct EditArgs {
     /// Inpainting: kept tokens (4 frames each) this close to a regenerated frame are blended into it.
     #[arg(long, default_value_t = 0)]
     pub blend_tokens: usize,
+    /// Inpainting: run every step but the last this many more times, noised back up in
+    /// between (RePaint's resampling; 0 to 4, each adds a pass of the steps).
+    #[arg(long, default_value_t = 0)]
+    pub resample: usize,
 }
 
 /// The geometric mirror of a source generated from --prompt (or read with --source).
@@ -377,6 +381,7 @@ fn inpaint(a: &EditArgs, salad: &Salad) -> Result<(), CliError> {
         frames: a.keep_frames.as_deref().map(parse_frame_ranges).transpose().map_err(e)?.unwrap_or_default(),
         parts: a.keep_parts.clone(),
         blend: a.blend_tokens,
+        resample: a.resample,
     };
     let r = InpaintRequest {
         generate: GenerateRequest { prompt: a.target.clone().unwrap_or(req.prompt.clone()), ..req },
@@ -384,7 +389,8 @@ fn inpaint(a: &EditArgs, salad: &Salad) -> Result<(), CliError> {
     };
     let b = bar(r.generate.steps);
     let out = salad
-        .inpaint(source_z, &r, &mut |i: usize, _: usize| {
+        .inpaint(source_z, &r, &mut |i: usize, n: usize| {
+            b.set_length(n as u64);
             b.set_position(i as u64);
             true
         })
