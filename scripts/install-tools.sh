@@ -22,7 +22,7 @@ if ! wasm-bindgen --version 2>/dev/null | grep -q "$WBG"; then
   tgz="wasm-bindgen-$WBG-x86_64-unknown-linux-musl"
   tmp="$(mktemp -d)"
   if [ "$(uname -sm)" = "Linux x86_64" ] &&
-     curl -fsSL --retry 2 -o "$tmp/wbg.tar.gz" "https://github.com/wasm-bindgen/wasm-bindgen/releases/download/$WBG/$tgz.tar.gz" &&
+     curl -fsSL --retry 2 --connect-timeout 20 --max-time 300 -o "$tmp/wbg.tar.gz" "https://github.com/wasm-bindgen/wasm-bindgen/releases/download/$WBG/$tgz.tar.gz" &&
      tar -xzf "$tmp/wbg.tar.gz" -C "$tmp" &&
      "$tmp/$tgz/wasm-bindgen" --version | grep -q "$WBG" &&
      [ -x "$tmp/$tgz/wasm-bindgen-test-runner" ]; then
