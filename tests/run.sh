@@ -47,6 +47,9 @@ port=8089
 python3 tests/browser/serve.py $port . &
 server=$!
 trap 'kill $server 2>/dev/null || true' EXIT
+# Another server on the port would serve another tree's bundle to the parity tests.
+sleep 1
+kill -0 $server 2>/dev/null || { echo "the test server could not start on port $port (is it in use?)" >&2; exit 1; }
 # SwiftShader gives headless Chromium a WebGPU adapter (--enable-unsafe-webgpu):
 # the WebGPU parity test must run, not skip.
 # The tests run in a dedicated worker (tests/browser/main.rs), as the page's model does.
