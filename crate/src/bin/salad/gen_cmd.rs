@@ -28,6 +28,10 @@ pub struct InitArgs {
     /// Folder with the float32 text encoder (scripts/text-encoder/setup.sh).
     #[arg(long, default_value = "build/text-encoder")]
     pub text_encoder: PathBuf,
+    /// Seed of the random weights: the same seed gives the same bundle on every machine,
+    /// so the browser tests' fixture is the same in every run.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
 }
 
 fn read(p: &Path) -> Result<Vec<u8>, CliError> {
@@ -48,6 +52,7 @@ pub fn text_files(src: &Path, cache: &Path) -> Result<BTreeMap<String, Vec<u8>>,
 
 pub fn init(a: InitArgs) -> Result<(), CliError> {
     let dev = burn::tensor::Device::flex();
+    dev.seed(a.seed);
     let dcfg = DenoiserConfig::preset(a.preset.as_str())?;
     let vcfg = if a.preset == Preset::Paper { VaeConfig::paper() } else { VaeConfig::web() };
     let vae = Vae::new(&vcfg, &dev)?;
