@@ -208,19 +208,17 @@ fn every_action_family_has_real_clips_that_pass_its_checks() {
     }
 }
 
-/// The page test's BVH is the synthetic tree's iClone file as its generator writes it
-/// (`SALAD_WRITE_FIXTURES=1` rewrites it after a change to tests/common/mocap_tree.rs).
+/// The page test's BVH is the synthetic tree's iClone file as its generator writes it,
+/// written to `target/tmp/page-bvh/` for the page's end-to-end test (which runs after
+/// the native tests).
 #[test]
-fn fixture_tree_is_what_its_generator_writes() {
-    let (rel, committed) = common::mocap_tree::PAGE_BVH;
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(committed);
+fn writes_the_page_tests_bvh() {
+    let (rel, out) = common::mocap_tree::PAGE_BVH;
+    let path = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(out);
     let bytes = common::mocap_tree::files().into_iter().find(|(r, _)| r == rel).expect("the file in the tree").1;
-    if std::env::var_os("SALAD_WRITE_FIXTURES").is_some() {
-        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-        std::fs::write(&path, &bytes).unwrap();
-    }
-    let on_disk = std::fs::read(&path).unwrap_or_default();
-    assert!(on_disk == bytes, "{committed} differs from its generator: run with SALAD_WRITE_FIXTURES=1");
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    std::fs::write(&path, &bytes).unwrap();
+    assert_eq!(std::fs::read(&path).unwrap(), bytes, "{} as written", path.display());
 }
 
 /// The whole builder on the synthetic tree: every source and rig, the short clip padded,

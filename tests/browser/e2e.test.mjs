@@ -7,7 +7,7 @@
 // then serves a new bundle and checks it replaces the cached one.
 import { test } from "node:test";
 import assert from "node:assert/strict";
-import { copyFileSync, mkdirSync, mkdtempSync, readFileSync, readdirSync, rmSync, symlinkSync, writeFileSync } from "node:fs";
+import { copyFileSync, existsSync, mkdirSync, mkdtempSync, readFileSync, readdirSync, rmSync, symlinkSync, writeFileSync } from "node:fs";
 import { createHash } from "node:crypto";
 import { tmpdir } from "node:os";
 import { join } from "node:path";
@@ -377,7 +377,9 @@ test("a user's BVH, keep-and-regenerate, the exact mirror and a long motion", { 
     page.on("pageerror", (e) => errors.push(e.message));
     await page.goto(server.url + "?steps=2&seconds=2&seed=5&sw=0");
     await ready(page);
-    const bvh = join(root, "tests/fixtures/bvh/cc-base-walk.bvh.gz");
+    // Written by the native dataset test (tests/common/mocap_tree.rs), which tests/run.sh runs first.
+    const bvh = join(root, "target/tmp/page-bvh/cc-base-walk.bvh.gz");
+    assert.ok(existsSync(bvh), `${bvh} is missing: run \`cargo test -p salad --test dataset\` first`);
 
     await t.test("an unreadable file is told and changes nothing", async () => {
       await page.setInputFiles("#bvhFile", { name: "broken.bvh", mimeType: "text/plain", buffer: Buffer.from("HIERARCHY\nROOT x\n{ nonsense") });

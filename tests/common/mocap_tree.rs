@@ -4,10 +4,9 @@
 //! BVH on the MotionBuilder and both ASF-derived rigs, CMU and HDM05 ASF/AMC,
 //! and the iClone `CC_Base_*` rig with finger and twist bones. No motion
 //! capture: the skeleton proportions and the walk are made up here, so the
-//! tree can live in the repository and the rig, reader and dataset tests run
-//! on a clone without the shared data.
-//!
-//! `SALAD_WRITE_FIXTURES=1 cargo test --test dataset fixture_tree` rewrites it.
+//! rig, reader and dataset tests run on a clone without the shared data. Nothing
+//! of it is committed; the page's end-to-end test opens its iClone file, which the
+//! dataset test writes to `target/tmp/page-bvh/`.
 
 use std::path::Path;
 
@@ -453,8 +452,9 @@ pub fn dir() -> std::path::PathBuf {
     .clone()
 }
 
-/// The one file of the tree that is committed, for the page's end-to-end test (a user's BVH).
-pub const PAGE_BVH: (&str, &str) = ("cmu/iclone-bvh/92_91.bvh.gz", "tests/fixtures/bvh/cc-base-walk.bvh.gz");
+/// The tree's file that the page's end-to-end test opens as a user's BVH, and where the
+/// dataset test writes it for that test (under the target folder, not committed).
+pub const PAGE_BVH: (&str, &str) = ("cmu/iclone-bvh/92_91.bvh.gz", "page-bvh/cc-base-walk.bvh.gz");
 
 /// Writes the tree into `root`.
 pub fn write(root: &Path) {
